@@ -1,0 +1,25 @@
+"""`lidarloc bench NAME [ARGS...]`: benchmarks that print figures (not timed tests).
+
+Each entry names a `module:function` taking the remaining arguments and returning an exit code;
+modules are imported only when their benchmark runs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+
+BENCHMARKS: dict[str, str] = {
+    "estimator": "estimator_bench:main",
+}
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("name", choices=sorted(BENCHMARKS), help="which benchmark to run")
+    parser.add_argument("args", nargs=argparse.REMAINDER, help="options of that benchmark")
+
+
+def run(args: argparse.Namespace) -> int:
+    module_name, func_name = BENCHMARKS[args.name].split(":")
+    module = importlib.import_module(f"daemon.benchmarks.{module_name}")
+    return int(getattr(module, func_name)(list(args.args)))

@@ -1,0 +1,55 @@
+"""The `lidarloc` command line: one subcommand per module, each with `add_arguments` and `run`.
+
+Exit codes: 0 success, 2 usage error (argparse), 78 bad configuration (EX_CONFIG), 130 interrupted.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+from collections.abc import Sequence
+
+EX_CONFIG = 78
+
+# subcommand -> (module, one-line help); modules are imported only when their command runs, so
+# `lidarloc eval` does not pay for Zenoh and `lidarloc sim` does not pay for the estimator.
+COMMANDS: dict[str, tuple[str, str]] = {
+    "run": ("daemon.run", "run the localisation daemon (default: on the embedded simulated lidar)"),
+    "eval": ("daemon.eval", "score the estimator on a recorded CARMEN log with its relations"),
+    "echo": ("daemon.echo", "subscribe to lidarloc keys and print decoded messages"),
+    "sim": ("daemon.sim", "serve a simulated lidar on a pty; prints the device path first"),
+    "bench": ("daemon.bench", "benchmarks that print figures (estimator, decoders, daemon, soak)"),
+}
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="lidarloc", description=__doc__.splitlines()[0])
+    parser.add_argument("--version", action="version", version=f"%(prog)s {_version()}")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    for name, (module, help_text) in COMMANDS.items():
+        cmd = sub.add_parser(name, help=help_text, description=help_text)
+        importlib.import_module(module).add_arguments(cmd)
+    return parser
+
+
+def _version() -> str:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("lidarloc")
+    except PackageNotFoundError:
+        return "0+unknown"
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    module = importlib.import_module(COMMANDS[args.command][0])
+    try:
+        return int(module.run(args))
+    except KeyboardInterrupt:
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

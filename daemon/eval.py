@@ -1,0 +1,156 @@
+"""`lidarloc eval LOG --relations FILE`: run the estimator over a recorded log and score it.
+
+Scans are processed in the file's order (the order of acquisition), without the log's odometry;
+the laser-frame trajectory is scored with the relations metric on local (|t2 − t1| ≤ 5 s) and on
+all relations. The log's raw wheel odometry is scored on the same relations for comparison.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+EX_CONFIG = 78
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("log", type=Path, help="CARMEN log (FLASER or ROBOTLASER1; .gz accepted)")
+    parser.add_argument("--relations", type=Path, required=True, help="ground-truth relations file")
+    parser.add_argument("--mode", choices=("robust", "paper"), default="robust")
+    parser.add_argument("--json", action="store_true", help="print one JSON object")
+    parser.add_argument("--out", type=Path, help="write the trajectory, one `t x y theta` per scan")
+    parser.add_argument(
+        "--sweep-s",
+        type=float,
+        default=0.0,
+        help="duration of one sweep, to give each beam its time (0 = instantaneous, as SICK)",
+    )
+    parser.add_argument("--max-scans", type=int, default=0, help="stop after N scans (0 = all)")
+    parser.add_argument("--quiet", action="store_true", help="no progress on stderr")
+
+
+def run(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from drivers.carmen import LogError, iter_log, read_laser_offset, read_relations
+    from estimator import make_estimator
+    from estimator.metrics import RelationScore, score
+    from estimator.types import Pose2
+
+    if args.sweep_s < 0 or args.max_scans < 0:
+        print("lidarloc eval: --sweep-s and --max-scans must be ≥ 0", file=sys.stderr)
+        return 2
+    try:
+        relations = read_relations(args.relations)
+        header_offset = read_laser_offset(args.log)
+    except (OSError, LogError) as exc:
+        print(f"lidarloc eval: {exc}", file=sys.stderr)
+        return 1
+
+    estimator = make_estimator(args.mode)
+    stamps: list[float] = []
+    poses: list[tuple[float, float, float]] = []
+    odom_laser: list[tuple[float, float, float]] = []
+    times_s: list[float] = []
+    updated = 0
+    started = time.monotonic()
+    try:
+        for item in iter_log(args.log, sweep_s=args.sweep_s):
+            # Estimator's own time per scan: the update call alone, not the log parsing.
+            t0 = time.perf_counter()
+            estimate = estimator.update(item.scan)
+            times_s.append(time.perf_counter() - t0)
+            updated += estimate.updated
+            p = estimate.pose
+            stamps.append(item.stamp_s)
+            poses.append((p.x_m, p.y_m, p.theta_rad))
+            offset = item.laser_offset or header_offset or Pose2()
+            o = item.odom_robot.compose(offset)  # the laser's pose by wheel odometry
+            odom_laser.append((o.x_m, o.y_m, o.theta_rad))
+            n = len(stamps)
+            if not args.quiet and n % 2000 == 0:
+                print(f"  {n} scans, {time.monotonic() - started:.0f} s", file=sys.stderr)
+            if args.max_scans and n >= args.max_scans:
+                break
+    except (OSError, EOFError, LogError) as exc:
+        print(f"lidarloc eval: {exc}", file=sys.stderr)
+        return 1
+    if not stamps:
+        print(f"lidarloc eval: {args.log}: no FLASER or ROBOTLASER1 line", file=sys.stderr)
+        return 1
+
+    stamps_a = np.array(stamps)
+    poses_a = np.array(poses)
+    if not np.all(np.isfinite(poses_a)):
+        print("lidarloc eval: the estimator produced a non-finite pose", file=sys.stderr)
+        return 1
+    local, every, missing = score(stamps_a, poses_a, relations)
+    odo_local, odo_all, _ = score(stamps_a, np.array(odom_laser), relations)
+    times_ms = np.array(times_s) * 1e3
+
+    def block(s: RelationScore) -> dict[str, Any]:
+        return {
+            "n": s.n,
+            "trans_m": _stat(s.trans_m),
+            "rot_deg": _stat(s.rot_deg),
+            "trans_sq_m2": _stat(s.trans_sq_m2),
+            "rot_sq_deg2": _stat(s.rot_sq_deg2),
+        }
+
+    result = {
+        "log": str(args.log),
+        "mode": args.mode,
+        "scans": len(stamps),
+        "updated": updated,
+        "time_ms": {
+            "median": round(float(np.median(times_ms)), 4),
+            "p99": round(float(np.percentile(times_ms, 99)), 4),
+            "mean": round(float(np.mean(times_ms)), 4),
+        },
+        "local": block(local),
+        "all": block(every),
+        "missing_relations": missing,
+        "odometry": {"local": block(odo_local), "all": block(odo_all)},
+    }
+    if args.out:
+        with args.out.open("w") as f:
+            f.write("# t x y theta  (laser frame, odom = laser at the first scan)\n")
+            for t, (x, y, th) in zip(stamps, poses, strict=True):
+                f.write(f"{t:.6f} {x:.6f} {y:.6f} {th:.6f}\n")
+    if args.json:
+        print(json.dumps(result))
+    else:
+        print(_table(result))
+    return 0
+
+
+def _stat(s: Any) -> dict[str, float]:
+    return {"mean": round(s.mean, 6), "std": round(s.std, 6), "max": round(s.max, 6)}
+
+
+def _table(r: dict[str, Any]) -> str:
+    lines = [
+        f"{r['log']}  mode={r['mode']}  scans={r['scans']} (updated {r['updated']})",
+        f"estimator time per scan: median {r['time_ms']['median']:.3f} ms, "
+        f"p99 {r['time_ms']['p99']:.3f} ms",
+        f"{'relations':<22}{'n':>6}  {'trans (m) mean ± std':>22}  {'rot (deg) mean ± std':>22}",
+    ]
+    rows = [
+        ("local ≤ 5 s", r["local"]),
+        ("all", r["all"]),
+        ("odometry, local", r["odometry"]["local"]),
+        ("odometry, all", r["odometry"]["all"]),
+    ]
+    for name, b in rows:
+        t, q = b["trans_m"], b["rot_deg"]
+        lines.append(
+            f"{name:<22}{b['n']:>6}  {t['mean']:>10.4f} ± {t['std']:<9.4f}  "
+            f"{q['mean']:>10.3f} ± {q['std']:<9.3f}"
+        )
+    if r["missing_relations"]:
+        lines.append(f"({r['missing_relations']} relations outside the scans processed)")
+    return "\n".join(lines)

@@ -1,0 +1,176 @@
+"""CARMEN log reader: `FLASER` and `ROBOTLASER1` lines → `Scan`s, and relation files.
+
+The benchmark logs (Intel, ACES, Freiburg 079, ...) are read in *file order*: that is the order
+of acquisition, while the timestamps of some logs step backwards (Intel: 631 times).
+"""
+
+from __future__ import annotations
+
+import gzip
+import math
+import re
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import IO
+
+import numpy as np
+
+from estimator.scan import FloatArray, Scan
+from estimator.types import Pose2
+
+# SICK scanners report "no echo" as 81.83/81.91 m and ACES clips at 50 m: FLASER carries no
+# max-range field, so readings at or beyond this are no-returns (evaluation notes §2).
+FLASER_NO_RETURN_M = 49.9
+
+# "...laser offset in base frame x=0.040 y=0.000 th=0.0000" in the rebuilt logs' header.
+_OFFSET_RE = re.compile(r"laser offset in base frame x=(\S+) y=(\S+) th=(\S+)")
+
+
+class LogError(ValueError):
+    """A log or relations file that cannot be read."""
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class LogScan:
+    """One laser reading of a log.
+
+    Attributes:
+        stamp_s: the ipc timestamp (seconds; the clock of the relations files).
+        scan: the scan in the laser frame.
+        odom_robot: the wheel-odometry pose of the robot the line carries (not used by the estimator).
+        laser_offset: the laser's pose on the robot, when the line says (ROBOTLASER1).
+    """
+
+    stamp_s: float
+    scan: Scan
+    odom_robot: Pose2
+    laser_offset: Pose2 | None = None
+
+
+def flaser_angles_rad(n_beams: int) -> FloatArray:
+    """Beam angles of an n-beam FLASER line, as CARMEN guesses them.
+
+    The first beam is at −90° (rightmost), angles increase counter-clockwise; 180/181 beams are 1°
+    apart, 360/361 beams 0.5°, 720/721 beams 0.25°; any other count spans 180°.
+    """
+    steps_deg = {180: 1.0, 181: 1.0, 360: 0.5, 361: 0.5, 720: 0.25, 721: 0.25}
+    if n_beams in steps_deg:
+        step_rad = math.radians(steps_deg[n_beams])
+    else:
+        step_rad = math.pi / max(n_beams - 1, 1)
+    return -math.pi / 2 + step_rad * np.arange(n_beams, dtype=np.float64)
+
+
+def _open_text(path: Path) -> IO[str]:
+    if path.suffix == ".gz":
+        return gzip.open(path, "rt", encoding="ascii", errors="replace")
+    return path.open("rt", encoding="ascii", errors="replace")
+
+
+def read_laser_offset(path: str | Path) -> Pose2 | None:
+    """The laser offset stated in a log's header comments, if any."""
+    with _open_text(Path(path)) as f:
+        for line in f:
+            if not line.startswith("#"):
+                break
+            match = _OFFSET_RE.search(line)
+            if match:
+                x, y, th = (float(v) for v in match.groups())
+                return Pose2(x, y, th)
+    return None
+
+
+def iter_log(path: str | Path, *, sweep_s: float = 0.0) -> Iterator[LogScan]:
+    """Yield the log's laser readings in file order.
+
+    Args:
+        path: a `.clf`/`.log` file, or the same gzip-compressed.
+        sweep_s: the duration of one sweep; each beam then gets its time offset (CARMEN has no
+            per-beam times, and the SICK scanners of the classic logs are nearly instantaneous).
+
+    Raises:
+        LogError: a malformed FLASER or ROBOTLASER1 line (with its line number).
+    """
+    path = Path(path)
+    with _open_text(path) as f:
+        for lineno, line in enumerate(f, 1):
+            if line.startswith("FLASER "):
+                parse = _parse_flaser
+            elif line.startswith("ROBOTLASER1 "):
+                parse = _parse_robotlaser1
+            else:
+                continue
+            try:
+                yield parse(line.split(), sweep_s)
+            except (ValueError, IndexError) as exc:
+                raise LogError(f"{path}:{lineno}: bad {line.split()[0]} line: {exc}") from None
+
+
+def _offsets(n: int, sweep_s: float) -> FloatArray | None:
+    if sweep_s <= 0.0:
+        return None
+    return np.linspace(0.0, sweep_s, n, endpoint=False)
+
+
+def _parse_flaser(fields: list[str], sweep_s: float) -> LogScan:
+    # FLASER n r_1 … r_n x y theta odom_x odom_y odom_theta ipc_ts host logger_ts
+    n = int(fields[1])
+    ranges = np.array(fields[2 : 2 + n], dtype=np.float64)
+    if ranges.shape[0] != n:
+        raise ValueError(f"{n} readings announced, {ranges.shape[0]} present")
+    rest = fields[2 + n :]
+    odom = Pose2(float(rest[3]), float(rest[4]), float(rest[5]))
+    stamp_s = float(rest[6])
+    scan = Scan.from_ranges(
+        int(round(stamp_s * 1e9)),
+        flaser_angles_rad(n),
+        ranges,
+        max_range_m=FLASER_NO_RETURN_M,
+        time_offsets_s=_offsets(n, sweep_s),
+    )
+    return LogScan(stamp_s, scan, odom)
+
+
+def _parse_robotlaser1(fields: list[str], sweep_s: float) -> LogScan:
+    # ROBOTLASER1 type start_angle fov res max_range accuracy remission_mode n r… n_rem rem…
+    #   laser_x laser_y laser_theta robot_x robot_y robot_theta tv rv fsd ssd turn_axis ipc host ts
+    start_rad, res_rad, max_range_m = float(fields[2]), float(fields[4]), float(fields[5])
+    n = int(fields[8])
+    ranges = np.array(fields[9 : 9 + n], dtype=np.float64)
+    n_rem = int(fields[9 + n])
+    rest = fields[10 + n + n_rem :]
+    laser = Pose2(float(rest[0]), float(rest[1]), float(rest[2]))
+    robot = Pose2(float(rest[3]), float(rest[4]), float(rest[5]))
+    stamp_s = float(rest[11])
+    scan = Scan.from_ranges(
+        int(round(stamp_s * 1e9)),
+        start_rad + res_rad * np.arange(n, dtype=np.float64),
+        ranges,
+        max_range_m=max_range_m if max_range_m > 0 else FLASER_NO_RETURN_M,
+        time_offsets_s=_offsets(n, sweep_s),
+    )
+    return LogScan(stamp_s, scan, robot, laser_offset=robot.between(laser))
+
+
+def read_relations(path: str | Path) -> FloatArray:
+    """A relations file as an (m, 5) array of (t1, t2, x, y, yaw): pose at t2 in the frame at t1.
+
+    Lines are `t1 t2 x y z roll pitch yaw`; `#` lines are skipped. t2 < t1 occurs (Intel).
+    """
+    rows: list[tuple[float, float, float, float, float]] = []
+    with _open_text(Path(path)) as f:
+        for lineno, line in enumerate(f, 1):
+            fields = line.split()
+            if not fields or fields[0].startswith("#"):
+                continue
+            if len(fields) < 8:
+                raise LogError(f"{path}:{lineno}: a relation has 8 fields, found {len(fields)}")
+            try:
+                t1, t2, x, y, _z, _roll, _pitch, yaw = (float(v) for v in fields[:8])
+            except ValueError as exc:
+                raise LogError(f"{path}:{lineno}: {exc}") from None
+            rows.append((t1, t2, x, y, yaw))
+    if not rows:
+        raise LogError(f"{path}: no relations")
+    return np.array(rows, dtype=np.float64)

@@ -1,0 +1,91 @@
+"""The CARMEN reader: FLASER and ROBOTLASER1 geometry, no-returns, file order, errors."""
+
+from __future__ import annotations
+
+import gzip
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from drivers.carmen import LogError, flaser_angles_rad, iter_log, read_laser_offset, read_relations
+
+
+def flaser(ranges: list[float], pose: tuple[float, float, float], stamp: float) -> str:
+    x, y, th = pose
+    body = " ".join(f"{r:.2f}" for r in ranges)
+    return f"FLASER {len(ranges)} {body} {x} {y} {th} {x} {y} {th} {stamp:.6f} bag 0.0\n"
+
+
+class TestFlaser:
+    def test_angles_follow_carmen(self) -> None:
+        """180 beams span −90…+89° in 1° steps; 361 beams span −90…+90° in 0.5° steps."""
+        a180, a361 = flaser_angles_rad(180), flaser_angles_rad(361)
+        assert math.degrees(a180[0]) == pytest.approx(-90) and math.degrees(a180[-1]) == pytest.approx(89)
+        assert math.degrees(a361[-1]) == pytest.approx(90)
+
+    def test_reads_gzip_in_file_order_and_masks_no_returns(self, tmp_path: Path) -> None:
+        """Scans come in file order even when stamps step back; 81.83 m readings are invalid."""
+        path = tmp_path / "log.clf.gz"
+        ranges = [1.0] * 179 + [81.83]
+        text = (
+            "# laser offset in base frame x=0.040 y=0.000 th=0.0000\n"
+            "ODOM 0 0 0 0 0 0 10.0 bag 0\n"
+            + flaser(ranges, (1.0, 2.0, 0.5), 20.0)
+            + flaser(ranges, (1.1, 2.0, 0.5), 19.5)
+        )
+        with gzip.open(path, "wt") as f:
+            f.write(text)
+        scans = list(iter_log(path))
+        assert [s.stamp_s for s in scans] == [20.0, 19.5]
+        assert scans[0].scan.valid.sum() == 179 and not scans[0].scan.valid[-1]
+        assert scans[1].odom_robot.x_m == pytest.approx(1.1)
+        assert read_laser_offset(path).x_m == pytest.approx(0.04)  # type: ignore[union-attr]
+
+    def test_sweep_gives_each_beam_its_time(self, tmp_path: Path) -> None:
+        """--sweep-s spreads beam times over the sweep, first beam at 0."""
+        path = tmp_path / "log.clf"
+        path.write_text(flaser([2.0] * 180, (0, 0, 0), 1.0))
+        (item,) = iter_log(path, sweep_s=0.1)
+        offsets = item.scan.time_offsets_s
+        assert offsets is not None and offsets[0] == 0.0 and offsets[-1] == pytest.approx(0.1 * 179 / 180)
+
+    def test_malformed_line_names_its_line(self, tmp_path: Path) -> None:
+        """A truncated FLASER line raises LogError naming the file and line."""
+        path = tmp_path / "bad.clf"
+        path.write_text("# c\n" + "FLASER 180 1.0 2.0\n")
+        with pytest.raises(LogError, match=r"bad.clf:2"):
+            list(iter_log(path))
+
+
+class TestRobotLaser1:
+    def test_geometry_max_range_and_offset(self, tmp_path: Path) -> None:
+        """Beam i is at start + i·res; readings at max range are invalid; the offset is laser∘robot."""
+        n = 5
+        ranges = " ".join(["1.0", "2.0", "30.0", "3.0", "4.0"])
+        line = (
+            f"ROBOTLASER1 0 -1.0 2.0 0.5 30.0 0.01 0 {n} {ranges} 0 "
+            "1.22 0.0 0.0 1.0 0.0 0.0 0 0 0 0 0 123.5 bag 0\n"
+        )
+        path = tmp_path / "r.log"
+        path.write_text(line)
+        (item,) = iter_log(path)
+        assert np.allclose(item.scan.angles_rad, [-1.0, -0.5, 0.0, 0.5, 1.0])
+        assert item.scan.valid.tolist() == [True, True, False, True, True]
+        assert item.stamp_s == 123.5
+        assert item.laser_offset is not None and item.laser_offset.x_m == pytest.approx(0.22)
+
+
+class TestRelationsFile:
+    def test_reads_and_skips_comments(self, tmp_path: Path) -> None:
+        """Rows are (t1, t2, x, y, yaw); a `#` header is skipped."""
+        path = tmp_path / "r.relations"
+        path.write_text("# t1 t2 x y z r p yaw\n1.0 2.0 0.5 0.1 0 0 0 0.2\n")
+        assert read_relations(path).tolist() == [[1.0, 2.0, 0.5, 0.1, 0.2]]
+
+    def test_empty_file_is_an_error(self, tmp_path: Path) -> None:
+        path = tmp_path / "r.relations"
+        path.write_text("")
+        with pytest.raises(LogError):
+            read_relations(path)
