@@ -12,8 +12,8 @@ from collections.abc import Sequence
 
 EX_CONFIG = 78
 
-# subcommand -> (module, one-line help); modules are imported only when their command runs, so
-# `lidarloc eval` does not pay for Zenoh and `lidarloc sim` does not pay for the estimator.
+# subcommand -> (module, one-line help). Only the chosen command's module is imported (its
+# arguments too), so `lidarloc eval` does not pay for Zenoh nor `lidarloc sim` for the estimator.
 COMMANDS: dict[str, tuple[str, str]] = {
     "run": ("daemon.run", "run the localisation daemon (default: on the embedded simulated lidar)"),
     "eval": ("daemon.eval", "score the estimator on a recorded CARMEN log with its relations"),
@@ -23,13 +23,17 @@ COMMANDS: dict[str, tuple[str, str]] = {
 }
 
 
-def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="lidarloc", description=__doc__.splitlines()[0])
+def build_parser(command: str | None = None) -> argparse.ArgumentParser:
+    """The parser; `command`'s module adds its own arguments (all of them when None)."""
+    parser = argparse.ArgumentParser(
+        prog="lidarloc", description="Lidar localisation daemon for warehouse robots."
+    )
     parser.add_argument("--version", action="version", version=f"%(prog)s {_version()}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for name, (module, help_text) in COMMANDS.items():
         cmd = sub.add_parser(name, help=help_text, description=help_text)
-        importlib.import_module(module).add_arguments(cmd)
+        if command is None or name == command:
+            importlib.import_module(module).add_arguments(cmd)
     return parser
 
 
@@ -43,7 +47,9 @@ def _version() -> str:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    argv = list(sys.argv[1:] if argv is None else argv)
+    chosen = next((a for a in argv if not a.startswith("-")), "")
+    args = build_parser(chosen if chosen in COMMANDS else "").parse_args(argv)
     module = importlib.import_module(COMMANDS[args.command][0])
     try:
         return int(module.run(args))

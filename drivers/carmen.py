@@ -38,7 +38,7 @@ class LogScan:
     Attributes:
         stamp_s: the ipc timestamp (seconds; the clock of the relations files).
         scan: the scan in the laser frame.
-        odom_robot: the wheel-odometry pose of the robot the line carries (not used by the estimator).
+        odom_robot: the robot's wheel-odometry pose from the line (the estimator does not use it).
         laser_offset: the laser's pose on the robot, when the line says (ROBOTLASER1).
     """
 
@@ -123,7 +123,7 @@ def _parse_flaser(fields: list[str], sweep_s: float) -> LogScan:
     odom = Pose2(float(rest[3]), float(rest[4]), float(rest[5]))
     stamp_s = float(rest[6])
     scan = Scan.from_ranges(
-        int(round(stamp_s * 1e9)),
+        round(stamp_s * 1e9),
         flaser_angles_rad(n),
         ranges,
         max_range_m=FLASER_NO_RETURN_M,
@@ -144,7 +144,7 @@ def _parse_robotlaser1(fields: list[str], sweep_s: float) -> LogScan:
     robot = Pose2(float(rest[3]), float(rest[4]), float(rest[5]))
     stamp_s = float(rest[11])
     scan = Scan.from_ranges(
-        int(round(stamp_s * 1e9)),
+        round(stamp_s * 1e9),
         start_rad + res_rad * np.arange(n, dtype=np.float64),
         ranges,
         max_range_m=max_range_m if max_range_m > 0 else FLASER_NO_RETURN_M,

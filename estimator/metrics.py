@@ -53,7 +53,7 @@ class RelationScore:
 
 
 def lookup_indices(stamps_s: FloatArray, query_s: FloatArray) -> FloatArray:
-    """Index of the stamp equal (within tolerance) to each query, or −1; stamps need not be sorted."""
+    """Index of the stamp equal (within tolerance) to each query, or −1 (stamps may be unsorted)."""
     order = np.argsort(stamps_s, kind="stable")
     sorted_stamps = stamps_s[order]
     pos = np.clip(np.searchsorted(sorted_stamps, query_s), 1, max(len(order) - 1, 1))

@@ -22,7 +22,8 @@ class TestFlaser:
     def test_angles_follow_carmen(self) -> None:
         """180 beams span −90…+89° in 1° steps; 361 beams span −90…+90° in 0.5° steps."""
         a180, a361 = flaser_angles_rad(180), flaser_angles_rad(361)
-        assert math.degrees(a180[0]) == pytest.approx(-90) and math.degrees(a180[-1]) == pytest.approx(89)
+        assert math.degrees(a180[0]) == pytest.approx(-90)
+        assert math.degrees(a180[-1]) == pytest.approx(89)
         assert math.degrees(a361[-1]) == pytest.approx(90)
 
     def test_reads_gzip_in_file_order_and_masks_no_returns(self, tmp_path: Path) -> None:
@@ -49,7 +50,8 @@ class TestFlaser:
         path.write_text(flaser([2.0] * 180, (0, 0, 0), 1.0))
         (item,) = iter_log(path, sweep_s=0.1)
         offsets = item.scan.time_offsets_s
-        assert offsets is not None and offsets[0] == 0.0 and offsets[-1] == pytest.approx(0.1 * 179 / 180)
+        assert offsets is not None and offsets[0] == 0.0
+        assert offsets[-1] == pytest.approx(0.1 * 179 / 180)
 
     def test_malformed_line_names_its_line(self, tmp_path: Path) -> None:
         """A truncated FLASER line raises LogError naming the file and line."""
@@ -61,7 +63,7 @@ class TestFlaser:
 
 class TestRobotLaser1:
     def test_geometry_max_range_and_offset(self, tmp_path: Path) -> None:
-        """Beam i is at start + i·res; readings at max range are invalid; the offset is laser∘robot."""
+        """Beam i is at start + i·res; max-range readings are invalid; offset = inv(robot)∘laser."""
         n = 5
         ranges = " ".join(["1.0", "2.0", "30.0", "3.0", "4.0"])
         line = (

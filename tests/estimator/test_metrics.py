@@ -11,7 +11,9 @@ from estimator.metrics import lookup_indices, relation_errors, score
 from estimator.types import Pose2
 
 
-def relations_of(stamps: np.ndarray, poses: list[Pose2], pairs: list[tuple[int, int]]) -> np.ndarray:
+def relations_of(
+    stamps: np.ndarray, poses: list[Pose2], pairs: list[tuple[int, int]]
+) -> np.ndarray:
     """Relations δ* = inv(P(t1)) ∘ P(t2) taken from a trajectory itself."""
     rows = []
     for i, j in pairs:
