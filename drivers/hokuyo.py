@@ -1,0 +1,332 @@
+"""Hokuyo SCIP 2.0 (URG-04LX, UTM-30LX class): a pure codec for both sides.
+
+A reply is the echoed command line, a status line (2 chars + checksum), data lines, and an
+empty line, so every reply ends with `\\n\\n`. Line checksum: `(sum(line) & 0x3F) + 0x30`.
+Values are 6-bit characters offset by 0x30: 2 chars (GS/MS), 3 chars (GD/MD) for ranges,
+4 chars for the ms timestamp; data lines hold ≤ 64 characters and values straddle lines.
+Steps are counter-clockwise: angle = (step − AFRT) · 2π / ARES.
+Byte facts: /work/shared/notes/protocols.md §4 (SCIP 2.0 specification, urg_c, hokuyolx).
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass, field
+
+import numpy as np
+import numpy.typing as npt
+
+from drivers.stats import FrameStats
+
+LINE_CHARS = 64
+TIMESTAMP_WRAP_MS = 1 << 24
+SCAN_COMMANDS = ("MD", "MS", "GD", "GS")
+
+U8Array = npt.NDArray[np.uint8]
+IntArray = npt.NDArray[np.int64]
+
+# The echo of every command we know; the decoder uses it to find a reply start after garbage.
+_ECHO = re.compile(
+    rb"(?:[MG][DS]\d{10}(?:\d{3})?|VV|PP|II|BM|QT|RS|RT|SCIP2\.0|TM[0-2]|SS\d{6}|CR\d{2}|HS[01])"
+    rb"(?:;[ -~]{0,16})?$"
+)
+
+
+def checksum(line: bytes) -> int:
+    """The SCIP line checksum character (as an int) of `line` (without its LF)."""
+    return (sum(line) & 0x3F) + 0x30
+
+
+def encode_line(content: bytes) -> bytes:
+    """`content` + checksum + LF."""
+    return content + bytes((checksum(content),)) + b"\n"
+
+
+def encode_values(values: npt.ArrayLike, width: int) -> bytes:
+    """Encode non-negative integers in `width` 6-bit characters each (offset 0x30)."""
+    v = np.asarray(values, np.int64).ravel()
+    if v.size and (v.min() < 0 or v.max() >= 1 << (6 * width)):
+        raise ValueError(f"values must be in [0, {1 << (6 * width)}) for width {width}")
+    shifts = 6 * np.arange(width - 1, -1, -1)
+    chars = ((v[:, None] >> shifts) & 0x3F) + 0x30
+    return chars.astype(np.uint8).tobytes()
+
+
+def decode_values(chars: U8Array | bytes, width: int) -> IntArray:
+    """Inverse of `encode_values` (the length must be a multiple of `width`)."""
+    a = np.frombuffer(chars, np.uint8) if isinstance(chars, bytes) else chars
+    c = (a.astype(np.int64) - 0x30).reshape(-1, width)
+    out = np.zeros(c.shape[0], np.int64)
+    for col in range(width):
+        out = (out << 6) | c[:, col]
+    return out
+
+
+def encode_data_block(payload: bytes) -> bytes:
+    """Split encoded values into ≤ 64-char lines, each with its checksum and LF."""
+    return b"".join(
+        encode_line(payload[i : i + LINE_CHARS]) for i in range(0, len(payload), LINE_CHARS)
+    )
+
+
+# ---------------------------------------------------------------- host-side commands
+
+
+def encode_command(command: str) -> bytes:
+    """A plain command line: `VV`, `PP`, `II`, `BM`, `QT`, `RS`, `SCIP2.0`."""
+    return command.encode("ascii") + b"\n"
+
+
+def scan_params(
+    kind: str, start_step: int, end_step: int, cluster: int = 1, interval: int = 0, count: int = 0
+) -> str:
+    """The echo text of a GD/GS (`kind` G*) or MD/MS (M*) command without its LF."""
+    if kind not in SCAN_COMMANDS:
+        raise ValueError(f"not a scan command: {kind}")
+    if not (0 <= start_step <= end_step <= 9999 and 0 <= cluster <= 99):
+        raise ValueError("bad step range or cluster")
+    text = f"{kind}{start_step:04d}{end_step:04d}{cluster:02d}"
+    if kind[0] == "M":
+        if not (0 <= interval <= 9 and 0 <= count <= 99):
+            raise ValueError("bad interval or count")
+        text += f"{interval:01d}{count:02d}"
+    return text
+
+
+def encode_scan_command(
+    kind: str, start_step: int, end_step: int, cluster: int = 1, interval: int = 0, count: int = 0
+) -> bytes:
+    """GD/GS single scan or MD/MS continuous scanning (`count` 0 = until QT)."""
+    return scan_params(kind, start_step, end_step, cluster, interval, count).encode() + b"\n"
+
+
+# ---------------------------------------------------------------- device-side replies
+
+
+def encode_status(status: str) -> bytes:
+    return encode_line(status.encode("ascii"))
+
+
+def encode_reply(echo: str, status: str, info: dict[str, str] | None = None) -> bytes:
+    """A reply without scan data; `info` items become `LABEL:value;sum` lines (VV/PP/II)."""
+    out = [echo.encode("ascii") + b"\n", encode_status(status)]
+    for label, value in (info or {}).items():
+        content = f"{label}:{value}".encode("ascii")
+        out.append(content + b";" + bytes((checksum(content),)) + b"\n")
+    out.append(b"\n")
+    return b"".join(out)
+
+
+def encode_scan_reply(echo: str, status: str, timestamp_ms: int, ranges_mm: npt.ArrayLike) -> bytes:
+    """A GD/GS/MD/MS data reply: echo, status, timestamp (4 chars), range lines, empty line."""
+    width = 2 if echo[1] == "S" else 3
+    stamp = encode_line(encode_values([timestamp_ms % TIMESTAMP_WRAP_MS], 4))
+    data = encode_data_block(encode_values(ranges_mm, width))
+    return echo.encode("ascii") + b"\n" + encode_status(status) + stamp + data + b"\n"
+
+
+# ---------------------------------------------------------------- host-side decoder
+
+
+@dataclass(frozen=True, slots=True)
+class ScipReply:
+    """A reply without scan data (VV, PP, II, BM, QT, an MD acknowledgement, …)."""
+
+    echo: str
+    status: str
+    info: dict[str, str] = field(default_factory=dict)
+
+    @property
+    def command(self) -> str:
+        return _command_of(self.echo)
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class ScipScan:
+    """One scan: the ranges of steps start_step..end_step in clusters, as the device sent them.
+
+    `ranges_mm` values below DMIN are error codes (0 = no echo / too far, …), not distances.
+    """
+
+    echo: str
+    status: str
+    timestamp_ms: int
+    start_step: int
+    end_step: int
+    cluster: int
+    remaining: int  # MD/MS: scans still to come (0 with count 0 = unlimited); GD/GS: 0
+    ranges_mm: IntArray
+
+    @property
+    def command(self) -> str:
+        return self.echo[:2]
+
+
+Frame = ScipReply | ScipScan
+
+
+def _command_of(echo: str) -> str:
+    if echo.startswith("SCIP"):
+        return "SCIP2.0"
+    return echo[:2]
+
+
+class ScipDecoder:
+    """Device bytes → SCIP replies. Never raises on bad bytes.
+
+    Replies are cut at empty lines. Inside a block, the reply starts at the first line that ends
+    with a known command echo and is followed by a well-formed status line, so garbage glued
+    before a reply costs nothing but the garbage. A reply with any bad line checksum is dropped.
+    """
+
+    def __init__(self) -> None:
+        self.stats = FrameStats()
+        self._buf = bytearray()
+
+    def reset(self) -> None:
+        self._buf.clear()
+
+    def feed(self, data: bytes) -> list[Frame]:
+        self._buf += data
+        out: list[Frame] = []
+        pos = 0
+        buf = self._buf
+        while True:
+            end = buf.find(b"\n\n", pos)
+            if end < 0:
+                break
+            block = bytes(buf[pos:end]).replace(b"\r", b"")
+            frame = self._parse_block(block)
+            if frame is not None:
+                out.append(frame)
+            pos = end + 2
+        del buf[:pos]
+        if len(buf) > 1 << 16:  # no reply is this long: drop garbage that never ends
+            self.stats.bytes_skipped += len(buf)
+            self.stats.resyncs += 1
+            buf.clear()
+        return out
+
+    def _parse_block(self, block: bytes) -> Frame | None:
+        lines = block.split(b"\n")
+        start = self._find_reply(lines)
+        if start is None:
+            self.stats.bytes_skipped += len(block) + 2
+            self.stats.resyncs += 1
+            return None
+        line_no, col = start
+        skipped = sum(len(x) + 1 for x in lines[:line_no]) + col
+        if skipped:
+            self.stats.bytes_skipped += skipped
+            self.stats.resyncs += 1
+        echo = lines[line_no][col:].decode("ascii")
+        status_line = lines[line_no + 1]
+        status = status_line[:2].decode("ascii", "replace")
+        body = lines[line_no + 2 :]
+        command = _command_of(echo)
+        if command in SCAN_COMMANDS and status in ("00", "99") and body:
+            return self._parse_scan(echo, status, body, block, line_no)
+        info: dict[str, str] = {}
+        for line in body:
+            # LABEL:value;sum, checksum over LABEL:value (without ';')
+            if len(line) < 3 or line[-2:-1] != b";" or checksum(line[:-2]) != line[-1]:
+                self.stats.bad_checksum += 1
+                return None
+            label, _, value = line[:-2].decode("ascii", "replace").partition(":")
+            info[label] = value
+        self.stats.frames += 1
+        return ScipReply(echo, status, info)
+
+    def _find_reply(self, lines: list[bytes]) -> tuple[int, int] | None:
+        """(line, column) of the echo that starts the reply in this block, or None."""
+        for i in range(len(lines) - 1):
+            status = lines[i + 1]
+            if len(status) != 3 or checksum(status[:2]) != status[2]:
+                # a status line without checksum exists only on the SCIP 1.1 switch; require it
+                continue
+            match = _ECHO.search(lines[i])
+            if match is not None:
+                return i, match.start()
+        return None
+
+    def _parse_scan(
+        self, echo: str, status: str, body: list[bytes], block: bytes, line_no: int
+    ) -> ScipScan | None:
+        try:
+            start_step, end_step, cluster = int(echo[2:6]), int(echo[6:10]), int(echo[10:12])
+            remaining = int(echo[13:15]) if echo[0] == "M" and len(echo) >= 15 else 0
+        except ValueError:
+            self.stats.rejected += 1
+            return None
+        width = 2 if echo[1] == "S" else 3
+        # vectorised per-line checksums over the data part (timestamp line included)
+        text = b"\n".join(body) + b"\n"
+        arr = np.frombuffer(text, np.uint8)
+        lf = np.flatnonzero(arr == 0x0A)
+        starts = np.concatenate([[0], lf[:-1] + 1])
+        lengths = lf - starts
+        if bool((lengths < 2).any()) or bool((lengths > LINE_CHARS + 1).any()):
+            self.stats.rejected += 1
+            return None
+        sums = np.add.reduceat(arr.astype(np.int64), starts)  # each line incl. its LF…
+        sums -= 0x0A + arr[lf - 1]  # …minus the LF and the checksum char
+        if not bool((((sums & 0x3F) + 0x30) == arr[lf - 1]).all()):
+            self.stats.bad_checksum += 1
+            return None
+        keep = np.ones(arr.shape[0], bool)
+        keep[lf] = False
+        keep[lf - 1] = False
+        payload = arr[keep]
+        if lengths[0] != 5:  # the 4-char timestamp line
+            self.stats.rejected += 1
+            return None
+        values = payload[4:]
+        cluster_n = max(cluster, 1)
+        expected = -(-(end_step - start_step + 1) // cluster_n)
+        if values.shape[0] != expected * width:
+            self.stats.rejected += 1
+            return None
+        self.stats.frames += 1
+        return ScipScan(
+            echo=echo,
+            status=status,
+            timestamp_ms=int(decode_values(payload[:4], 4)[0]),
+            start_step=start_step,
+            end_step=end_step,
+            cluster=cluster_n,
+            remaining=remaining,
+            ranges_mm=decode_values(values, width),
+        )
+
+
+# ---------------------------------------------------------------- device-side command parsing
+
+
+@dataclass(frozen=True, slots=True)
+class ScipCommand:
+    """A host command as the device parses it (`text` without the line ending)."""
+
+    text: str
+
+    @property
+    def name(self) -> str:
+        return _command_of(self.text)
+
+
+class CommandDecoder:
+    """Device side: splits the host's bytes into command lines (LF, CR or CRLF)."""
+
+    def __init__(self) -> None:
+        self._buf = bytearray()
+        self.stats = FrameStats()
+
+    def feed(self, data: bytes) -> list[ScipCommand]:
+        self._buf += data.replace(b"\r\n", b"\n").replace(b"\r", b"\n")
+        *lines, rest = self._buf.split(b"\n")
+        self._buf = bytearray(rest[-256:])
+        out = []
+        for line in lines:
+            if line:
+                self.stats.frames += 1
+                out.append(ScipCommand(line.decode("ascii", "replace")))
+        return out
