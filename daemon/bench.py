@@ -10,7 +10,11 @@ import argparse
 import importlib
 
 BENCHMARKS: dict[str, str] = {
+    "world": "world_bench:main",
     "estimator": "estimator_bench:main",
+    "decode": "decode_bench:main",
+    "daemon": "daemon_bench:main",
+    "soak": "soak_bench:main",
 }
 
 

@@ -1,0 +1,375 @@
+"""`lidarloc bench daemon`: the whole daemon on a fake device, measured from outside.
+
+For each case (RPLIDAR-like 10 Hz × 360 beams, Hokuyo-like 40 Hz × 1081 beams) this starts a fake
+lidar on a pty in this process, the daemon as a subprocess reading it through the real serial
+driver, and a Zenoh subscriber on loopback, then prints:
+
+  * latency: from the moment the fake wrote the last byte of a revolution to the pty to the
+    arrival of the pose computed from it at the subscriber (median, p99, max);
+  * the daemon's CPU share of one core (utime + stime from /proc/PID/stat over the window);
+  * its resident memory (VmRSS from /proc/PID/status, at the end of the window; and VmHWM);
+  * drops (scans replaced in the latest-only slot) and the pose error against the simulator's
+    truth: the relative motion between the first and the last pose of the window.
+
+The fake is instrumented, not changed: it records when each revolution's final chunk left. The
+first chunk of each revolution is split so that its first node (the start flag that closes the
+previous revolution) leaves at its own time, as from a real sensor's continuous byte stream
+rather than after the fake's 16-node write batching.
+"""
+
+from __future__ import annotations
+
+import argparse
+import bisect
+import contextlib
+import itertools
+import json
+import math
+import os
+import signal
+import socket
+import statistics
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+CASES = {
+    "rplidar-10hz": ("rplidar", 10.0, 360),
+    "hokuyo-40hz": ("hokuyo", 40.0, 1081),
+}
+
+
+@dataclass
+class Result:
+    case: str
+    poses: int
+    latency_ms: list[float]
+    cpu_share: float
+    rss_mb: float
+    hwm_mb: float
+    dropped: int
+    scans: int
+    path_m: float
+    final_error_m: float
+    heading_error_deg: float
+    estimator_ms_median: float
+    pipeline_ms_median: float
+    pipeline_ms_p99: float
+
+
+def main(argv: list[str]) -> int:
+    doc = (__doc__ or "").splitlines()[0]
+    parser = argparse.ArgumentParser(prog="lidarloc bench daemon", description=doc)
+    parser.add_argument("--seconds", type=float, default=20.0, help="measured window per case")
+    parser.add_argument("--warmup", type=float, default=4.0, help="seconds before measuring")
+    parser.add_argument("--case", choices=sorted(CASES), action="append", help="default: all")
+    parser.add_argument("--json", action="store_true", help="print one JSON object per case")
+    args = parser.parse_args(argv)
+    for case in args.case or list(CASES):
+        result = run_case(case, args.seconds, args.warmup)
+        print_result(result, as_json=args.json)
+    return 0
+
+
+def _free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
+        sock.bind(("127.0.0.1", 0))
+        return int(sock.getsockname()[1])
+
+
+def instrumented_fake(model: str, rate_hz: float, beams: int) -> Any:
+    """A fake `model` device recording the epoch ns of each revolution's last byte sent."""
+    from drivers.fake.hokuyo import FakeHokuyo
+    from drivers.fake.rplidar import FakeRplidar
+
+    base: type[Any] = {"rplidar": FakeRplidar, "hokuyo": FakeHokuyo}[model]
+
+    class Instrumented(base):  # type: ignore[misc]
+        def __init__(self, *a: Any, **kw: Any) -> None:
+            super().__init__(*a, **kw)
+            self.last_byte_ns: dict[int, int] = {}
+            self._marks: dict[int, tuple[bytes, int]] = {}
+
+        def render(self, scan: Any) -> list[tuple[float, bytes]]:
+            chunks = list(super().render(scan))
+            if model == "rplidar" and chunks and len(chunks[0][1]) > 5:
+                first_due = float(scan.start_s)
+                due, data = chunks[0]
+                chunks[0:1] = [(first_due, data[:5]), (due, data[5:])]  # the start node alone
+            if chunks:
+                due, data = chunks[-1]
+                data = bytes(bytearray(data))  # a distinct object to recognise when sent
+                chunks[-1] = (due, data)
+                self._marks[id(data)] = (data, int(scan.index))
+            return chunks
+
+        def send(self, data: bytes, *, lossless: bool = False) -> None:
+            super().send(data, lossless=lossless)
+            mark = self._marks.pop(id(data), None)
+            if mark is not None:
+                self.last_byte_ns[mark[1]] = time.time_ns()
+
+    return Instrumented(bench_simulator(model, rate_hz, beams), history=16)
+
+
+def bench_simulator(model: str, rate_hz: float, beams: int) -> Any:
+    """The benchmark's simulated world and sensor; deterministic, so any process can rebuild
+    it to read the truth."""
+    import dataclasses
+
+    from drivers.sim import SENSORS, Simulator, default_trajectory, default_warehouse
+
+    sensor = dataclasses.replace(SENSORS[model], rate_hz=rate_hz, n_beams=beams)
+    return Simulator(default_warehouse(0), default_trajectory(), sensor, seed=0)
+
+
+def _serve_fake(model: str, rate_hz: float, beams: int, conn: Any) -> None:
+    """Child process: serve the instrumented fake; send its path, then last-byte times."""
+    fake = instrumented_fake(model, rate_hz, beams)
+    fake.start()
+    conn.send(fake.path)
+    sent = 0
+    try:
+        while not conn.poll(0.2):
+            items = sorted(fake.last_byte_ns.items())
+            conn.send(items[sent:])
+            sent = len(items)
+    finally:
+        fake.stop()
+        conn.send(sorted(fake.last_byte_ns.items())[sent:])
+        conn.close()
+
+
+class FakeProcess:
+    """The fake device in its own process, so that neither the daemon nor this process's
+    subscriber shares an interpreter lock with it (its rendering would delay both)."""
+
+    def __init__(self, model: str, rate_hz: float, beams: int) -> None:
+        import multiprocessing
+
+        ctx = multiprocessing.get_context("spawn")
+        self._conn, child = ctx.Pipe()
+        self._proc = ctx.Process(target=_serve_fake, args=(model, rate_hz, beams, child),
+                                 daemon=True)
+        self._proc.start()
+        if not self._conn.poll(30.0):
+            raise RuntimeError("the fake device did not start")
+        self.path: str = self._conn.recv()
+        self.last_byte_ns: dict[int, int] = {}
+
+    def collect(self) -> None:
+        try:
+            while self._conn.poll(0):
+                self.last_byte_ns.update(self._conn.recv())
+        except (EOFError, OSError):
+            pass  # the child has finished and closed its end
+
+    def stop(self) -> None:
+        self.collect()
+        with contextlib.suppress(OSError):
+            self._conn.send("stop")
+        deadline = time.monotonic() + 10.0
+        while self._proc.is_alive() and time.monotonic() < deadline:
+            self.collect()
+            time.sleep(0.05)
+        self.collect()
+        self._proc.join(1.0)
+
+
+def _proc_cpu_s(pid: int) -> float:
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def _proc_mem_mb(pid: int) -> tuple[float, float]:
+    values = {}
+    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+        key, _, rest = line.partition(":")
+        if key in ("VmRSS", "VmHWM"):
+            values[key] = int(rest.split()[0]) / 1024.0
+    return values.get("VmRSS", 0.0), values.get("VmHWM", 0.0)
+
+
+def run_case(case: str, seconds: float, warmup: float) -> Result:
+    import zenoh
+
+    from daemon.zenoh_session import loopback_defaults
+    from estimator.types import Pose2
+    from protocol import Codec, Pose, Status, robot_keys
+
+    model, rate_hz, beams = CASES[case]
+    keys = robot_keys("bench")
+    codec = Codec()
+    fake = FakeProcess(model, rate_hz, beams)
+    port = _free_port()
+    endpoint = f"tcp/127.0.0.1:{port}"
+    with tempfile.TemporaryDirectory(prefix="lidarloc-bench-") as tmp:
+        config = Path(tmp, "bench.toml")
+        config.write_text(
+            f'[robot]\nid = "bench"\n[lidar]\nmodel = "{model}"\nport = "{fake.path}"\nbaud = 0\n'
+            f'[zenoh]\nlisten = ["{endpoint}"]\n[log]\nlevel = "warning"\nformat = "json"\n'
+        )
+        log = Path(tmp, "daemon.log").open("wb")  # noqa: SIM115 (closed in the finally below)
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "daemon", "run", "--config", str(config)],
+            stdout=log, stderr=subprocess.STDOUT,
+        )
+        arrivals: list[tuple[int, Pose]] = []
+        statuses: list[Status] = []
+        lock = threading.Lock()
+
+        def on_sample(sample: zenoh.Sample) -> None:
+            now_ns = time.time_ns()
+            message = codec.decode(sample.payload.to_bytes(), str(sample.encoding))
+            with lock:
+                if isinstance(message, Pose):
+                    arrivals.append((now_ns, message))
+                elif isinstance(message, Status):
+                    statuses.append(message)
+
+        session = None
+        try:
+            cfg = json.dumps(loopback_defaults("client", connect=[endpoint]))
+            deadline = time.monotonic() + 30.0
+            while session is None:
+                try:
+                    session = zenoh.open(zenoh.Config.from_json5(cfg))
+                except zenoh.ZError:
+                    if time.monotonic() > deadline or proc.poll() is not None:
+                        raise RuntimeError("the daemon did not come up") from None
+                    time.sleep(0.1)
+            sub = session.declare_subscriber(keys.all, on_sample)
+            while not arrivals and time.monotonic() < deadline:
+                time.sleep(0.05)
+            time.sleep(warmup)
+            with lock:
+                start_index = len(arrivals)
+                status0 = statuses[-1] if statuses else None
+            cpu0, wall0 = _proc_cpu_s(proc.pid), time.monotonic()
+            time.sleep(seconds)
+            cpu1, wall1 = _proc_cpu_s(proc.pid), time.monotonic()
+            rss_mb, hwm_mb = _proc_mem_mb(proc.pid)
+            time.sleep(1.2)  # one more status
+            with lock:
+                window = arrivals[start_index:]
+                status1 = statuses[-1] if statuses else None
+            sub.undeclare()  # type: ignore[no-untyped-call]
+        finally:
+            if session is not None:
+                session.close()  # type: ignore[no-untyped-call]
+            proc.send_signal(signal.SIGTERM)
+            try:
+                proc.wait(5.0)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+            log.close()
+            fake.stop()
+
+    # Match each pose to its revolution: the driver's scan_seq and the simulator's index differ
+    # by a constant (revolutions streamed before the driver's first complete one). Causality
+    # fixes it: with the right offset no pose arrives before its revolution's last byte, with
+    # one more some do, with one less every latency grows by a whole period. So the offset is
+    # the largest one under which (nearly) every pose arrives after its last byte.
+    last_bytes = sorted((t, i) for i, t in fake.last_byte_ns.items())
+    last_times = [t for t, _ in last_bytes]
+
+    def completed_before(t_ns: int) -> int | None:
+        i = bisect.bisect_right(last_times, t_ns) - 1
+        return last_bytes[i][1] if i >= 0 else None
+
+    guesses = [k - p.scan_seq for t, p in window if (k := completed_before(t)) is not None]
+    offset = 0
+    if guesses:
+        guess = statistics.mode(guesses)
+        for candidate in range(guess + 3, guess - 4, -1):
+            lat = [t - fake.last_byte_ns[p.scan_seq + candidate] for t, p in window
+                   if p.scan_seq + candidate in fake.last_byte_ns]
+            if lat and sum(1 for x in lat if x < 0) <= 0.01 * len(lat):
+                offset = candidate
+                break
+    sim = bench_simulator(model, rate_hz, beams)
+    latencies_ms: list[float] = []
+    matched: list[tuple[Pose, float]] = []
+    for arrival_ns, pose in window:
+        index = pose.scan_seq + offset
+        last_ns = fake.last_byte_ns.get(index)
+        if last_ns is None:
+            continue
+        latencies_ms.append((arrival_ns - last_ns) / 1e6)
+        if not pose.discontinuity:
+            matched.append((pose, sim.start_s(index)))
+
+    path_m = final_m = heading_deg = math.nan
+    if len(matched) >= 2:
+        truth = [sim.truth_robot_pose(start_s) for _, start_s in matched]
+        path_m = sum(math.dist((a.x_m, a.y_m), (b.x_m, b.y_m))
+                     for a, b in itertools.pairwise(truth))
+        rel_truth = truth[0].between(truth[-1])
+        p0, p1 = matched[0][0], matched[-1][0]
+        rel_est = Pose2(p0.x, p0.y, p0.theta).between(Pose2(p1.x, p1.y, p1.theta))
+        final_m = math.dist((rel_truth.x_m, rel_truth.y_m), (rel_est.x_m, rel_est.y_m))
+        heading_deg = math.degrees(abs(math.remainder(rel_truth.theta_rad - rel_est.theta_rad,
+                                                      math.tau)))
+    dropped = scans = 0
+    est_ms = pipe_ms = pipe_p99_ms = math.nan
+    if status0 is not None and status1 is not None:
+        dropped = status1.counters.dropped - status0.counters.dropped
+        scans = status1.counters.scans - status0.counters.scans
+        est_ms = status1.estimator_ms_median
+        pipe_ms, pipe_p99_ms = status1.pipeline_ms_median, status1.pipeline_ms_p99
+    return Result(case, len(window), latencies_ms, (cpu1 - cpu0) / (wall1 - wall0), rss_mb,
+                  hwm_mb, dropped, scans, path_m, final_m, heading_deg, est_ms, pipe_ms,
+                  pipe_p99_ms)
+
+
+def _percentile(values: list[float], q: float) -> float:
+    if not values:
+        return math.nan
+    ordered = sorted(values)
+    return ordered[min(len(ordered) - 1, int(q * len(ordered)))]
+
+
+def print_result(r: Result, *, as_json: bool) -> None:
+    figures = {
+        "case": r.case,
+        "poses": r.poses,
+        "latency_ms": {
+            "n": len(r.latency_ms),
+            "median": round(statistics.median(r.latency_ms), 3) if r.latency_ms else None,
+            "p99": round(_percentile(r.latency_ms, 0.99), 3),
+            "max": round(max(r.latency_ms), 3) if r.latency_ms else None,
+        },
+        "cpu_percent_of_one_core": round(100.0 * r.cpu_share, 1),
+        "rss_mb": round(r.rss_mb, 1),
+        "peak_rss_mb": round(r.hwm_mb, 1),
+        "scans": r.scans,
+        "dropped": r.dropped,
+        "estimator_ms_median": r.estimator_ms_median,
+        "pipeline_ms": {"median": r.pipeline_ms_median, "p99": r.pipeline_ms_p99},
+        "truth_path_m": round(r.path_m, 3),
+        "final_error_m": round(r.final_error_m, 3),
+        "final_error_percent_of_path": round(100.0 * r.final_error_m / r.path_m, 1)
+        if r.path_m and r.path_m > 0 else None,
+        "heading_error_deg": round(r.heading_error_deg, 2),
+    }
+    if as_json:
+        print(json.dumps(figures), flush=True)
+        return
+    lat = figures["latency_ms"]
+    assert isinstance(lat, dict)
+    print(f"== {r.case}: {r.poses} poses")
+    print(f"  latency last byte → pose at subscriber: median {lat['median']} ms, "
+          f"p99 {lat['p99']} ms, max {lat['max']} ms (n={lat['n']})")
+    print(f"  daemon CPU {figures['cpu_percent_of_one_core']} % of one core, "
+          f"RSS {figures['rss_mb']} MB (peak {figures['peak_rss_mb']} MB)")
+    print(f"  inside the daemon (scan handed over → pose sent): median {r.pipeline_ms_median} ms, "
+          f"p99 {r.pipeline_ms_p99} ms; estimator alone: median {r.estimator_ms_median} ms")
+    print(f"  scans {r.scans}, dropped by the latest-only slot {r.dropped}")
+    print(f"  pose error vs truth over {figures['truth_path_m']} m of path: "
+          f"{figures['final_error_m']} m ({figures['final_error_percent_of_path']} %), "
+          f"heading {figures['heading_error_deg']}°", flush=True)

@@ -1,0 +1,87 @@
+"""`lidarloc bench estimator`: the estimator's own time per scan, median and p99, both modes.
+
+Runs the 180-beam Intel and 360-beam Freiburg 079 logs (first scans of each; skipped with a
+note when the shared data is absent) and a simulated 1081-beam 270° Hokuyo drive through the
+default warehouse. Times only `update()`, as `lidarloc eval` does, on one core.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+from collections.abc import Iterable
+from pathlib import Path
+
+LOGS = (("intel", "intel/intel.clf.gz", "180 beams"), ("fr079", "fr079/fr079.clf.gz", "360 beams"))
+
+
+def _data_dir(given: str | None) -> Path | None:
+    candidates = [given, os.environ.get("LIDARLOC_DATA")]
+    candidates.append(str(Path(__file__).resolve().parents[2].parent / "shared" / "data"))
+    for c in candidates:
+        if c and (Path(c) / "carmen").is_dir():
+            return Path(c) / "carmen"
+    return None
+
+
+def _time(mode: str, scans: Iterable[object]) -> tuple[int, float, float]:
+    import numpy as np
+
+    from estimator import make_estimator
+
+    est = make_estimator(mode)  # type: ignore[arg-type]
+    times = []
+    for scan in scans:
+        t0 = time.perf_counter()
+        est.update(scan)  # type: ignore[arg-type]
+        times.append(time.perf_counter() - t0)
+    ms = np.array(times) * 1e3
+    return len(ms), float(np.median(ms)), float(np.percentile(ms, 99))
+
+
+def _simulated(n_scans: int) -> list[object]:
+    from drivers.sim.sensor import SENSORS
+    from drivers.sim.simulator import Simulator
+    from drivers.sim.trajectory import default_trajectory
+    from drivers.sim.world import default_warehouse
+
+    sim = Simulator(default_warehouse(), default_trajectory(), SENSORS["hokuyo"])
+    return [sim.scan(i).to_scan() for i in range(n_scans)]
+
+
+def main(argv: list[str]) -> int:
+    parser = argparse.ArgumentParser(prog="lidarloc bench estimator", description=__doc__)
+    parser.add_argument("--scans", type=int, default=2000, help="scans per log (default 2000)")
+    parser.add_argument("--sim-scans", type=int, default=300, help="simulated 1081-beam scans")
+    parser.add_argument(
+        "--data", help="shared data folder (default $LIDARLOC_DATA or ../shared/data)"
+    )
+    parser.add_argument("--modes", default="robust,paper", help="comma-separated modes")
+    args = parser.parse_args(argv)
+
+    from drivers.carmen import iter_log
+
+    modes = [m for m in args.modes.split(",") if m]
+    carmen = _data_dir(args.data)
+    print(f"{'input':34s} {'mode':7s} {'scans':>6s} {'median ms':>10s} {'p99 ms':>8s}")
+    inputs: list[tuple[str, list[object]]] = []
+    for name, rel, beams in LOGS:
+        if carmen is None or not (carmen / rel).is_file():
+            label = f"{name} ({beams})"
+            print(f"{label:34s} skipped: log not found (set --data or $LIDARLOC_DATA)")
+            continue
+        scans: list[object] = []
+        for item in iter_log(carmen / rel):
+            scans.append(item.scan)
+            if len(scans) >= args.scans:
+                break
+        inputs.append((f"{name} ({beams})", scans))
+    inputs.append(("sim hokuyo (1081 beams, 270°)", _simulated(args.sim_scans)))
+    for label, scans in inputs:
+        for mode in modes:
+            n, median, p99 = _time(mode, scans)
+            print(f"{label:34s} {mode:7s} {n:6d} {median:10.3f} {p99:8.3f}")
+            sys.stdout.flush()
+    return 0

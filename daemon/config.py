@@ -1,0 +1,231 @@
+"""The daemon's configuration: one TOML file decoded into msgspec Structs.
+
+Every key has a default that works (no file at all runs the embedded simulated lidar on loopback);
+unknown keys are rejected so that a typo fails at start-up instead of being silently ignored.
+`load_config` raises `ConfigError` with one readable line; only the CLI turns it into exit 78.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Annotated, Any, Literal
+
+import msgspec
+
+from protocol.keys import InvalidKeyError, validate_robot_id
+
+PositiveSeconds = Annotated[float, msgspec.Meta(gt=0.0, le=3600.0)]
+
+
+class ConfigError(Exception):
+    """The configuration cannot be used; the message is one line meant for the operator."""
+
+
+class _Section(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
+    pass
+
+
+class RobotConfig(_Section, frozen=True, kw_only=True):
+    """[robot] id: one Zenoh key chunk naming this robot."""
+
+    id: str = "z250-01"
+
+    def __post_init__(self) -> None:
+        try:
+            validate_robot_id(self.id)
+        except InvalidKeyError as exc:
+            raise ValueError(str(exc)) from None
+
+
+class Mount(_Section, frozen=True, kw_only=True):
+    """The laser frame's pose on the robot (m, m, rad)."""
+
+    x: float = 0.0
+    y: float = 0.0
+    yaw: float = 0.0
+
+    def __post_init__(self) -> None:
+        if not all(math.isfinite(v) and abs(v) < 100.0 for v in (self.x, self.y, self.yaw)):
+            raise ValueError("mount x, y, yaw must be finite and within ±100")
+
+
+class LidarConfig(_Section, frozen=True, kw_only=True):
+    """[lidar]: which sensor and where.
+
+    `model = "sim"` runs the simulated lidar of `[sim]` on a pty and reads it with the real driver
+    of `sim.model`. `baud = 0` means the model's usual rate.
+    """
+
+    model: Literal["sim", "rplidar", "ld06", "hokuyo"] = "sim"
+    port: str = "/dev/lidar"
+    baud: Annotated[int, msgspec.Meta(ge=0, le=10_000_000)] = 115200
+    mount: Mount = msgspec.field(default_factory=Mount)
+
+
+class SimConfig(_Section, frozen=True, kw_only=True):
+    """[sim]: the simulated lidar used when `lidar.model = "sim"`.
+
+    `rate_hz = 0` and `beams = 0` keep the sensor model's own figures; `link` is a stable symlink
+    to the pty (like udev's /dev/lidar), "" for none.
+    """
+
+    model: Literal["rplidar", "ld06", "hokuyo"] = "rplidar"
+    rate_hz: Annotated[float, msgspec.Meta(ge=0.0, le=200.0)] = 0.0
+    beams: Annotated[int, msgspec.Meta(ge=0, le=100_000)] = 0
+    seed: int = 0
+    people: bool = True
+    link: str = ""
+
+
+class EstimatorConfig(_Section, frozen=True, kw_only=True):
+    """[estimator] mode: robust (the default) or paper (the published method)."""
+
+    mode: Literal["robust", "paper"] = "robust"
+
+
+class ZenohConfig(_Section, frozen=True, kw_only=True):
+    """[zenoh]: the session. Loopback only unless the operator says otherwise.
+
+    `config_file` is an optional Zenoh JSON5 file merged over these keys (relative paths are
+    relative to the TOML file). `encoding` chooses the wire: json or msgpack.
+    """
+
+    mode: Literal["peer", "client"] = "peer"
+    listen: list[str] = msgspec.field(default_factory=lambda: ["tcp/127.0.0.1:7447"])
+    connect: list[str] = msgspec.field(default_factory=list)
+    config_file: str = ""
+    encoding: Literal["json", "msgpack"] = "json"
+
+
+class LogConfig(_Section, frozen=True, kw_only=True):
+    """[log]: level, and format (auto = JSON lines when stdout is not a terminal)."""
+
+    level: Literal["debug", "info", "warning", "error"] = "info"
+    format: Literal["auto", "json", "console"] = "auto"
+
+
+class DaemonConfig(_Section, frozen=True, kw_only=True):
+    """[daemon]: timing of supervision.
+
+    Attributes:
+        status_period_s: how often status is published.
+        backoff_min_s: first retry delay after the device fails to open or vanishes.
+        backoff_max_s: the retry delay doubles up to this.
+        stall_s: a reader or worker thread that made no progress for this long stops the
+            watchdog pings (systemd then restarts the service).
+        gap_s: scans further apart than this are a gap: status turns degraded and the next
+            pose is flagged `discontinuity`.
+        reopen_after_s: an open device that delivered no scan for this long is reopened.
+    """
+
+    status_period_s: PositiveSeconds = 1.0
+    backoff_min_s: PositiveSeconds = 0.1
+    backoff_max_s: PositiveSeconds = 2.0
+    stall_s: PositiveSeconds = 2.0
+    gap_s: PositiveSeconds = 0.5
+    reopen_after_s: PositiveSeconds = 5.0
+
+    def __post_init__(self) -> None:
+        if self.backoff_max_s < self.backoff_min_s:
+            raise ValueError("backoff_max_s must be >= backoff_min_s")
+
+
+class Config(_Section, frozen=True, kw_only=True):
+    """The whole configuration, one field per TOML table."""
+
+    robot: RobotConfig = msgspec.field(default_factory=RobotConfig)
+    lidar: LidarConfig = msgspec.field(default_factory=LidarConfig)
+    sim: SimConfig = msgspec.field(default_factory=SimConfig)
+    estimator: EstimatorConfig = msgspec.field(default_factory=EstimatorConfig)
+    zenoh: ZenohConfig = msgspec.field(default_factory=ZenohConfig)
+    log: LogConfig = msgspec.field(default_factory=LogConfig)
+    daemon: DaemonConfig = msgspec.field(default_factory=DaemonConfig)
+
+
+def parse_config(
+    text: str | bytes, source: str = "<config>", base_dir: Path | None = None
+) -> Config:
+    """Decode TOML text into a `Config`.
+
+    Args:
+        text: the TOML document.
+        source: names the document in error messages.
+        base_dir: relative `zenoh.config_file` paths are resolved against it.
+
+    Raises:
+        ConfigError: bad TOML, an unknown key, a wrong type or an out-of-range value.
+    """
+    try:
+        config = msgspec.toml.decode(text, type=Config)
+    except (msgspec.ValidationError, msgspec.DecodeError) as exc:
+        raise ConfigError(f"{source}: {_one_line(exc)}") from None
+    config_file = config.zenoh.config_file
+    if config_file and base_dir is not None and not Path(config_file).is_absolute():
+        zenoh_section = msgspec.structs.replace(
+            config.zenoh, config_file=str((base_dir / config_file).resolve())
+        )
+        config = msgspec.structs.replace(config, zenoh=zenoh_section)
+    return config
+
+
+def load_config(path: str | Path | None) -> Config:
+    """The configuration in file `path`, or the embedded default when `path` is None.
+
+    Raises:
+        ConfigError: unreadable file, bad TOML, unknown key, wrong type or value.
+    """
+    if path is None:
+        return Config()
+    file = Path(path)
+    try:
+        text = file.read_bytes()
+    except OSError as exc:
+        raise ConfigError(f"{file}: cannot read: {exc.strerror or exc}") from None
+    return parse_config(text, str(file), file.parent)
+
+
+def _one_line(exc: Exception) -> str:
+    return " ".join(str(exc).split())
+
+
+def to_toml(config: Config) -> str:
+    """The configuration as a TOML document that `parse_config` reads back to an equal Config."""
+    lines: list[str] = []
+    for section, values in msgspec.to_builtins(config).items():
+        lines.append(f"[{section}]")
+        for key, value in values.items():
+            lines.append(f"{key} = {_toml_value(value)}")
+        lines.append("")
+    return "\n".join(lines)
+
+
+def _toml_value(value: Any) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, int | float):
+        return repr(value)
+    if isinstance(value, str):
+        return msgspec.json.encode(value).decode()  # a JSON string is a TOML basic string
+    if isinstance(value, list):
+        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+    if isinstance(value, dict):
+        return "{ " + ", ".join(f"{k} = {_toml_value(v)}" for k, v in value.items()) + " }"
+    raise TypeError(f"no TOML form for {type(value).__name__}")
+
+
+__all__ = [
+    "Config",
+    "ConfigError",
+    "DaemonConfig",
+    "EstimatorConfig",
+    "LidarConfig",
+    "LogConfig",
+    "Mount",
+    "RobotConfig",
+    "SimConfig",
+    "ZenohConfig",
+    "load_config",
+    "parse_config",
+    "to_toml",
+]

@@ -1,0 +1,92 @@
+"""Where the daemon's lidar comes from: a real device, or the embedded simulated one.
+
+`lidar.model = "sim"` starts the drivers' fake device (in this process, on a pty, in the
+simulated warehouse) and then reads it exactly as hardware: `make_driver(sim.model, pty path)`,
+through the serial transport and the real frame decoder.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from contextlib import contextmanager
+from functools import partial
+from typing import TYPE_CHECKING
+
+from daemon.config import Config, ConfigError
+from daemon.logging import get_logger
+from daemon.service import Device
+
+if TYPE_CHECKING:
+    from drivers.fake import SimDevice
+
+log = get_logger(__name__)
+
+
+@contextmanager
+def open_device_source(config: Config) -> Iterator[Device]:
+    """The lidar to read for `config`; a simulated one lives as long as the context.
+
+    Raises:
+        ConfigError: the driver refuses the model, baud or options.
+    """
+    from drivers.driver import make_driver
+    from drivers.errors import DeviceError, DriverConfigError
+
+    lidar = config.lidar
+    baud = lidar.baud or None
+    if lidar.model != "sim":
+        factory = partial(make_driver, lidar.model, lidar.port, baud)
+        try:
+            factory()  # constructors do no I/O: this only validates model, port and baud
+        except DriverConfigError as exc:
+            raise ConfigError(f"lidar: {exc}") from None
+        yield Device(factory, lidar.port, f"{lidar.model}:{lidar.port}", DeviceError)
+        return
+
+    sim = config.sim
+    fake = make_sim_device(config)
+    with fake:
+        port = fake.path
+        log.info("sim_device", model=sim.model, port=port, rate_hz=fake.simulator.sensor.rate_hz,
+                 beams=fake.simulator.sensor.n_beams)
+        factory = partial(make_driver, sim.model, port, None)
+        yield Device(factory, port, f"sim/{sim.model}:{port}", DeviceError)
+
+
+def make_sim_device(config: Config) -> SimDevice:
+    """The (not started) fake lidar of `[sim]`, in the default warehouse, mounted as `[lidar]`.
+
+    Raises:
+        ConfigError: the sensor model refuses the rate or beam count.
+    """
+    import dataclasses
+
+    from drivers.fake.hokuyo import FakeHokuyo
+    from drivers.fake.ld06 import FakeLd06
+    from drivers.fake.rplidar import FakeRplidar
+    from drivers.sim import SENSORS, Simulator, default_trajectory, default_warehouse
+    from estimator.types import Pose2
+
+    sim, mount = config.sim, config.lidar.mount
+    sensor = SENSORS[sim.model]
+    changes: dict[str, object] = {}
+    if sim.rate_hz:
+        changes["rate_hz"] = sim.rate_hz
+    if sim.beams:
+        changes["n_beams"] = sim.beams
+    try:
+        sensor = dataclasses.replace(sensor, **changes)  # type: ignore[arg-type]
+    except ValueError as exc:
+        raise ConfigError(f"sim: {exc}") from None
+    simulator = Simulator(
+        default_warehouse(sim.seed),
+        default_trajectory(),
+        sensor,
+        mount=Pose2(mount.x, mount.y, mount.yaw),
+        seed=sim.seed,
+        people=sim.people,
+    )
+    classes: dict[str, type[SimDevice]] = {
+        "rplidar": FakeRplidar, "ld06": FakeLd06, "hokuyo": FakeHokuyo
+    }
+    return classes[sim.model](simulator, link=sim.link or None)

@@ -1,0 +1,102 @@
+"""`lidarloc echo [KEYEXPR] [--connect ENDPOINT] [--count N]`: print decoded messages.
+
+A Zenoh client on loopback (no scouting) subscribes to KEYEXPR (default: every robot's lidarloc
+keys) and prints one JSON object per line: {"key": ..., "encoding": ..., "message": {...}},
+decoding JSON and MessagePack alike. With `--liveliness` it prints token changes instead.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+DEFAULT_KEYEXPR = "robots/*/lidarloc/**"
+DEFAULT_CONNECT = "tcp/127.0.0.1:7447"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("keyexpr", nargs="?", default=DEFAULT_KEYEXPR,
+                        help=f"key expression to subscribe to (default {DEFAULT_KEYEXPR})")
+    parser.add_argument("--connect", action="append", metavar="ENDPOINT",
+                        help=f"endpoint of a daemon or router (default {DEFAULT_CONNECT})")
+    parser.add_argument("--count", type=int, default=0, metavar="N",
+                        help="exit after N messages (default: until interrupted)")
+    parser.add_argument("--liveliness", action="store_true",
+                        help="print liveliness tokens (ALIVE/GONE) instead of samples")
+    parser.add_argument("--timeout", type=float, default=0.0, metavar="S",
+                        help="exit with status 1 if nothing arrived within S seconds")
+
+
+def run(args: argparse.Namespace) -> int:
+    import contextlib
+    import json
+    import queue
+    import signal
+    import threading
+    import time
+
+    import msgspec
+    import zenoh
+
+    from daemon.zenoh_session import loopback_defaults
+    from protocol.codec import Codec, CodecError, mime_of, to_builtins
+
+    endpoints = args.connect or [DEFAULT_CONNECT]
+    config = zenoh.Config.from_json5(json.dumps(loopback_defaults("client", connect=endpoints)))
+    codec = Codec()
+    lines: queue.Queue[str] = queue.Queue(maxsize=1024)
+    stop = threading.Event()
+    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    signal.signal(signal.SIGINT, lambda *_: stop.set())
+
+    def describe(payload: bytes, encoding: str) -> object:
+        try:
+            return to_builtins(codec.decode(payload, encoding))
+        except CodecError:
+            pass  # not one of ours (or a newer kind): show it as generic data
+        try:
+            if mime_of(encoding) == "application/msgpack":
+                return msgspec.msgpack.decode(payload)
+            return msgspec.json.decode(payload)
+        except msgspec.DecodeError:
+            return {"raw": payload.decode(errors="replace")}
+
+    def on_sample(sample: zenoh.Sample) -> None:
+        key = str(sample.key_expr)
+        if args.liveliness:
+            line = {"key": key, "alive": sample.kind == zenoh.SampleKind.PUT}
+        else:
+            encoding = str(sample.encoding)
+            line = {"key": key, "encoding": encoding,
+                    "message": describe(sample.payload.to_bytes(), encoding)}
+        with contextlib.suppress(queue.Full):  # the terminal cannot keep up: drop, never block
+            lines.put_nowait(json.dumps(line, separators=(",", ":")))
+
+    try:
+        session = zenoh.open(config)
+    except zenoh.ZError as exc:
+        print(f"lidarloc echo: cannot connect to {', '.join(endpoints)}: {exc}", file=sys.stderr)
+        return 1
+    printed = 0
+    deadline_s = time.monotonic() + args.timeout if args.timeout > 0 else None
+    try:
+        if args.liveliness:
+            sub = session.liveliness().declare_subscriber(args.keyexpr, on_sample, history=True)
+        else:
+            sub = session.declare_subscriber(args.keyexpr, on_sample)
+        while not stop.is_set() and (args.count <= 0 or printed < args.count):
+            try:
+                line = lines.get(timeout=0.1)
+            except queue.Empty:
+                if deadline_s is not None and printed == 0 and time.monotonic() > deadline_s:
+                    print(f"lidarloc echo: nothing on {args.keyexpr}", file=sys.stderr)
+                    return 1
+                continue
+            print(line, flush=True)
+            printed += 1
+        sub.undeclare()  # type: ignore[no-untyped-call]
+    except BrokenPipeError:
+        pass  # `lidarloc echo | head` closed the pipe: that is a normal end
+    finally:
+        session.close()  # type: ignore[no-untyped-call]
+    return 0

@@ -1,0 +1,322 @@
+"""The daemon itself: one Zenoh session, three threads, supervision and clean shutdown.
+
+    reader thread   driver.read_scans() → LatestSlot (latest-only; drops counted); reopens the
+                    device with backoff while `status.state` says no_device
+    worker thread   LatestSlot → estimator → robot pose + corners → publishers
+    main thread     signals (via `stop`), status at 1 Hz and on every state change, the systemd
+                    watchdog (pinged only while reader and worker make progress), thread health
+
+Everything declared on the session (publishers, queryables, the liveliness token) is declared
+once here and undeclared in reverse order before the session closes.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Callable, Iterable, Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass
+from typing import Any
+
+import zenoh
+
+from daemon import sdnotify
+from daemon.config import Config
+from daemon.frames import MountTransform
+from daemon.logging import get_logger
+from daemon.reader import Driver, Reader
+from daemon.slot import LatestSlot
+from daemon.worker import Worker
+from daemon.zenoh_session import open_session
+from estimator import make_estimator
+from estimator.scan import Scan
+from estimator.types import Pose2, wrap_angle
+from protocol.codec import Codec, CodecError
+from protocol.keys import robot_keys
+from protocol.messages import Corners, Counters, ErrorReply, Pose, SetPoseReply, State, Status
+
+log = get_logger(__name__)
+
+MAX_REQUEST_BYTES = 4096  # a set_pose request is ~50 bytes; anything far bigger is refused unread
+JOIN_TIMEOUT_S = 1.5  # shutdown must finish within 2 s of SIGTERM
+
+
+@dataclass(frozen=True, slots=True)
+class Device:
+    """How to reach the lidar: a driver factory, the port and the error meaning "reconnect"."""
+
+    make_driver: Callable[[], Driver]
+    port: str
+    label: str
+    device_error: type[Exception]
+
+
+class Daemon:
+    """Serves one robot's lidarloc keys until `stop` is set.
+
+    Args:
+        config: the effective configuration.
+        device: the lidar to read.
+        stop: set (by a signal handler) to shut down.
+        version: reported in status.
+    """
+
+    def __init__(self, config: Config, device: Device, stop: threading.Event, version: str) -> None:
+        self.config = config
+        self.device = device
+        self.stop = stop
+        self.version = version
+        self.keys = robot_keys(config.robot.id)
+        self.codec = Codec(config.zenoh.encoding)
+        self.started_s = time.monotonic()
+        self.publish_errors = 0
+        self.stopping = False
+        self._slot: LatestSlot[Scan] = LatestSlot()
+        mount = config.lidar.mount
+        self.reader = Reader(
+            device.make_driver, self._slot, device.port, config.daemon, stop, device.device_error
+        )
+        self.worker = Worker(
+            config.robot.id,
+            make_estimator(config.estimator.mode),
+            self._slot,
+            MountTransform(Pose2(mount.x, mount.y, mount.yaw)),
+            self._publish_scan,
+            stop,
+        )
+        self._pose_pub: Any = None
+        self._corners_pub: Any = None
+        self._status_pub: Any = None
+
+    # -- lifetime ------------------------------------------------------------------------------
+
+    def serve(self) -> int:
+        """Open the session, run until `stop`, shut down cleanly; the process exit code.
+
+        Raises:
+            ConfigError: the Zenoh configuration is refused.
+        """
+        session = open_session(self.config.zenoh)
+        try:
+            with self._declared(session):
+                return self._main_loop()
+        finally:
+            session.close()  # type: ignore[no-untyped-call]
+            log.info("stopped")
+
+    @contextmanager
+    def _declared(self, session: zenoh.Session) -> Iterator[None]:
+        encoding = zenoh.Encoding(self.codec.encoding)
+        drop = zenoh.CongestionControl.DROP  # a slow subscriber must never stall the worker
+        self._pose_pub = session.declare_publisher(
+            self.keys.pose, encoding=encoding, congestion_control=drop,
+            priority=zenoh.Priority.DATA_HIGH, express=True,
+        )
+        self._corners_pub = session.declare_publisher(
+            self.keys.corners, encoding=encoding, congestion_control=drop, express=True
+        )
+        self._status_pub = session.declare_publisher(
+            self.keys.status, encoding=encoding, congestion_control=drop
+        )
+        queryables = [
+            session.declare_queryable(self.keys.pose, self._on_pose_query, complete=True),
+            session.declare_queryable(self.keys.status, self._on_status_query, complete=True),
+            session.declare_queryable(self.keys.set_pose, self._on_set_pose, complete=True),
+        ]
+        token = session.liveliness().declare_token(self.keys.alive)
+        threads = [
+            threading.Thread(target=self.reader.run, name="lidarloc-reader", daemon=True),
+            threading.Thread(target=self.worker.run, name="lidarloc-worker", daemon=True),
+        ]
+        for thread in threads:
+            thread.start()
+        self._threads = threads
+        try:
+            yield
+        finally:
+            self.stopping = True
+            self.stop.set()
+            sdnotify.stopping("stopping")
+            self._slot.close()
+            for thread in threads:
+                thread.join(JOIN_TIMEOUT_S / len(threads))
+                if thread.is_alive():
+                    log.warning("thread_not_joined", thread=thread.name)
+            self._publish_status()  # the last word: state "stopping"
+            token.undeclare()  # type: ignore[no-untyped-call]
+            for queryable in queryables:
+                queryable.undeclare()  # type: ignore[no-untyped-call]
+            for publisher in (self._status_pub, self._corners_pub, self._pose_pub):
+                publisher.undeclare()
+
+    def _main_loop(self) -> int:
+        cfg = self.config.daemon
+        watchdog_s = sdnotify.watchdog_interval_s()
+        state = self.state()
+        self._publish_status(state)
+        sdnotify.ready(self._status_line(state))
+        log.info("started", robot=self.config.robot.id, device=self.device.label,
+                 keys=self.keys.all, encoding=self.codec.encoding, watchdog_s=watchdog_s)
+        next_status_s = time.monotonic() + cfg.status_period_s
+        next_ping_s = time.monotonic()
+        while not self.stop.wait(0.05):
+            now_s = time.monotonic()
+            new_state = self.state()
+            if new_state != state:
+                log.info("state_changed", old=state, new=new_state, error=self.reader.last_error)
+                state = new_state
+                sdnotify.status(self._status_line(state))
+                next_status_s = now_s  # tell subscribers at once, not at the next tick
+            if now_s >= next_status_s:
+                self._publish_status(state)
+                next_status_s = now_s + cfg.status_period_s
+            if watchdog_s is not None and now_s >= next_ping_s:
+                if self.healthy(now_s):
+                    sdnotify.watchdog()
+                next_ping_s = now_s + watchdog_s
+            if not all(thread.is_alive() for thread in self._threads):
+                dead = [t.name for t in self._threads if not t.is_alive()]
+                log.error("thread_died", threads=dead)
+                return 1
+        return 0
+
+    def healthy(self, now_s: float) -> bool:
+        """Reader and worker both made progress within `daemon.stall_s` (the watchdog rule)."""
+        stall_s = self.config.daemon.stall_s
+        return (
+            now_s - self.reader.last_progress_s < stall_s
+            and now_s - self.worker.last_progress_s < stall_s
+        )
+
+    # -- state and status ----------------------------------------------------------------------
+
+    def state(self) -> State:
+        """ok, degraded, no_device, starting or stopping, from what the threads report."""
+        if self.stopping:
+            return "stopping"
+        if not self.reader.device_open:
+            return "no_device"
+        now_s = time.monotonic()
+        last_scan_s = self.reader.last_scan_s
+        if last_scan_s is None:
+            opened_s = self.reader.opened_at_s or now_s
+            return "starting" if now_s - opened_s < self.config.daemon.gap_s else "degraded"
+        if now_s - last_scan_s > self.config.daemon.gap_s:
+            return "degraded"  # the device is open but silent
+        recent = list(self.worker.recent_updated)
+        if recent and sum(recent) < len(recent) / 2:
+            return "degraded"  # scans arrive but the estimator cannot use most of them
+        return "ok"
+
+    def _status_line(self, state: State) -> str:
+        error = self.reader.last_error if state == "no_device" else ""
+        return f"{state}: {self.device.label}" + (f" ({error})" if error else "")
+
+    def status(self, state: State | None = None) -> Status:
+        """The current Status message."""
+        totals = self.reader.totals()
+        median_ms, p99_ms = _median_p99_ms(self.worker.compute_s)
+        pipeline_median_ms, pipeline_p99_ms = _median_p99_ms(self.worker.pipeline_s)
+        last_error = self.reader.last_error or self.worker.last_error
+        return Status(
+            robot=self.config.robot.id,
+            stamp_ns=time.time_ns(),
+            state=state or self.state(),
+            device=self.device.label,
+            scan_rate_hz=round(self.reader.scan_rate_hz(), 3),
+            estimator_ms_median=median_ms,
+            estimator_ms_p99=p99_ms,
+            uptime_s=round(time.monotonic() - self.started_s, 3),
+            version=self.version,
+            last_error=last_error,
+            counters=Counters(
+                frames_good=totals["frames"],
+                bad_checksum=totals["bad_checksum"],
+                resyncs=totals["resyncs"],
+                bytes_skipped=totals["bytes_skipped"],
+                scans=self.reader.scans,
+                dropped=self._slot.dropped,
+                poses=self.worker.seq,
+                not_updated=self.worker.not_updated,
+                device_opens=self.reader.opens,
+                device_errors=self.reader.errors,
+                publish_errors=self.publish_errors,
+            ),
+            device_info=dict(self.reader.device_info),
+            pipeline_ms_median=pipeline_median_ms,
+            pipeline_ms_p99=pipeline_p99_ms,
+        )
+
+    # -- publishing (worker and main thread) ---------------------------------------------------
+
+    def _publish_scan(self, pose: Pose, corners: Corners) -> None:
+        try:
+            self._pose_pub.put(self.codec.encode(pose))
+            self._corners_pub.put(self.codec.encode(corners))
+        except (CodecError, zenoh.ZError) as exc:
+            self.publish_errors += 1
+            log.warning("publish_failed", error=str(exc), seq=pose.seq)
+
+    def _publish_status(self, state: State | None = None) -> None:
+        try:
+            self._status_pub.put(self.codec.encode(self.status(state)))
+        except (CodecError, zenoh.ZError) as exc:
+            self.publish_errors += 1
+            log.warning("status_publish_failed", error=str(exc))
+
+    # -- queryables (Zenoh's callback threads: quick, never raising) ---------------------------
+
+    def _on_pose_query(self, query: zenoh.Query) -> None:
+        with query:
+            pose = self.worker.latest_pose
+            if pose is None:
+                self._reply_error(query, "no pose yet")
+            else:
+                self._reply(query, self.keys.pose, self.codec.encode(pose))
+
+    def _on_status_query(self, query: zenoh.Query) -> None:
+        with query:
+            self._reply(query, self.keys.status, self.codec.encode(self.status()))
+
+    def _on_set_pose(self, query: zenoh.Query) -> None:
+        with query:
+            payload = query.payload
+            if payload is None:
+                self._reply_error(query, 'missing payload: send {"x": m, "y": m, "theta": rad}')
+                return
+            data = payload.to_bytes()
+            if len(data) > MAX_REQUEST_BYTES:
+                self._reply_error(query, f"payload of {len(data)} bytes is too large")
+                return
+            try:
+                request = self.codec.decode_set_pose(data, query.encoding or "")
+            except CodecError as exc:
+                self._reply_error(query, f"bad set_pose request: {exc}")
+                return
+            theta = wrap_angle(request.theta)
+            self.worker.request_set_pose(Pose2(request.x, request.y, theta))
+            log.info("set_pose", x=request.x, y=request.y, theta=theta)
+            reply = SetPoseReply(robot=self.config.robot.id, x=request.x, y=request.y, theta=theta)
+            self._reply(query, self.keys.set_pose, self.codec.encode(reply))
+
+    def _reply(self, query: zenoh.Query, key: str, data: bytes) -> None:
+        try:
+            query.reply(key, data, encoding=zenoh.Encoding(self.codec.encoding))
+        except zenoh.ZError as exc:
+            log.debug("reply_failed", error=str(exc))
+
+    def _reply_error(self, query: zenoh.Query, message: str) -> None:
+        error = ErrorReply(error=message, robot=self.config.robot.id)
+        try:
+            query.reply_err(self.codec.encode(error), encoding=zenoh.Encoding(self.codec.encoding))
+        except zenoh.ZError as exc:
+            log.debug("reply_failed", error=str(exc))
+
+
+def _median_p99_ms(samples_s: Iterable[float]) -> tuple[float, float]:
+    times_ms = sorted(1e3 * t for t in list(samples_s))
+    if not times_ms:
+        return 0.0, 0.0
+    p99 = times_ms[min(len(times_ms) - 1, int(0.99 * len(times_ms)))]
+    return round(times_ms[len(times_ms) // 2], 4), round(p99, 4)

@@ -1,0 +1,180 @@
+"""The worker thread: scan → estimator → robot pose and corners → published messages.
+
+The estimator is used from this thread only. Requests from other threads (set_pose) are queued
+and applied before the next scan. A pose that is not finite is never published: the estimator is
+reset to the last good pose and the next pose is flagged `discontinuity`.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+from collections import deque
+from collections.abc import Callable
+
+import numpy as np
+
+from daemon.frames import MountTransform
+from daemon.logging import get_logger
+from daemon.slot import LatestSlot
+from estimator import Estimator
+from estimator.scan import Scan
+from estimator.types import Pose2, PoseEstimate, wrap_angle
+from protocol.messages import Corner, Corners, Pose
+
+log = get_logger(__name__)
+
+NON_FINITE = "estimator produced a non-finite pose"
+
+
+class Worker:
+    """Runs in its own thread (`run`); `latest_pose` and the counters are safe to read elsewhere.
+
+    Args:
+        robot: the robot id put in every message.
+        estimator: the odometry; used from the worker thread only.
+        slot: where the reader leaves scans.
+        mount: laser-to-robot conversion.
+        publish: called with (pose, corners) for each scan, on this thread.
+        stop: set to end `run` within about 0.1 s.
+    """
+
+    def __init__(
+        self,
+        robot: str,
+        estimator: Estimator,
+        slot: LatestSlot[Scan],
+        mount: MountTransform,
+        publish: Callable[[Pose, Corners], None],
+        stop: threading.Event,
+    ) -> None:
+        self._robot = robot
+        self._estimator = estimator
+        self._slot = slot
+        self._mount = mount
+        self._publish = publish
+        self._stop = stop
+        self._lock = threading.Lock()
+        self._pending_pose: Pose2 | None = None  # a set_pose waiting for the next scan
+        self._last_laser = Pose2()
+        self._first = True
+        self._flag_next = False
+        # Read by other threads:
+        self.seq = 0
+        self.not_updated = 0
+        self.errors = 0
+        self.last_error = ""
+        self.last_progress_s = time.monotonic()
+        self.latest_pose: Pose | None = None
+        self.compute_s: deque[float] = deque(maxlen=256)
+        self.pipeline_s: deque[float] = deque(maxlen=256)  # hand-over → published, per scan
+        self.recent_updated: deque[bool] = deque(maxlen=20)
+        self.hang = threading.Event()  # test hook: makes the worker stop making progress
+
+    def request_set_pose(self, robot_pose: Pose2) -> None:
+        """Put the robot at `robot_pose` (odom) from the next scan on; any thread."""
+        with self._lock:
+            self._pending_pose = robot_pose
+
+    def run(self) -> None:
+        """Take scans and publish until `stop` is set."""
+        while not self._stop.is_set():
+            self.last_progress_s = time.monotonic()
+            while self.hang.is_set() and not self._stop.is_set():
+                self._stop.wait(0.05)  # hung on purpose: no progress stamp
+            item = self._slot.take(timeout_s=0.1)
+            if item is None:
+                continue
+            try:
+                if self._process(item.value, item.discontinuity):
+                    self.pipeline_s.append(time.monotonic() - item.put_s)
+            except Exception as exc:  # an estimator bug on one scan must not stop the daemon
+                self.errors += 1
+                error = f"estimator: {exc}"
+                if error != self.last_error:  # a trace per new error, not one per scan
+                    log.exception("scan_failed", error=str(exc), errors=self.errors)
+                self.last_error = error
+                self.recent_updated.append(False)
+                self._restart_from(self._last_laser)
+
+    def _process(self, scan: Scan, gap: bool) -> bool:
+        with self._lock:
+            pending, self._pending_pose = self._pending_pose, None
+        if pending is not None:
+            self._restart_from(self._mount.laser_pose(pending))
+        elif gap and not self._first:
+            self._restart_from(self._last_laser)  # continue from where the gap began
+        discontinuity, self._flag_next = self._flag_next, False
+
+        est = self._estimator.update(scan)
+        self.compute_s.append(est.compute_s)
+        if not est.pose.is_finite():
+            self.errors += 1
+            if self.last_error != NON_FINITE:  # one line per episode, not one per scan
+                log.error("non_finite_pose", seq=self.seq, errors=self.errors)
+            self.last_error = NON_FINITE
+            self.recent_updated.append(False)
+            self._restart_from(self._last_laser)
+            return False
+        self._last_laser = est.pose
+        self._first = False
+        self.recent_updated.append(est.updated)
+        if not est.updated:
+            self.not_updated += 1
+        pose, corners = self._messages(est, discontinuity, scan.seq)
+        self.latest_pose = pose
+        self.seq += 1
+        self._publish(pose, corners)
+        return True
+
+    def _restart_from(self, laser_pose: Pose2) -> None:
+        self._estimator.reset(laser_pose)
+        self._flag_next = True  # the next pose does not follow from the previous one
+
+    def _messages(
+        self, est: PoseEstimate, discontinuity: bool, scan_seq: int
+    ) -> tuple[Pose, Corners]:
+        robot = self._mount.robot_pose(est.pose)
+        vx, vy, omega = self._mount.robot_velocity(est.velocity)
+        cov = self._mount.robot_covariance(est.pose, np.asarray(est.covariance, dtype=np.float64))
+        cov = 0.5 * (cov + cov.T)  # exactly symmetric on the wire, whatever the float noise
+        covariance = [float(v) for v in cov.reshape(9)]
+        if not all(math.isfinite(v) for v in covariance):
+            covariance = [0.0] * 9
+            covariance[0] = covariance[4] = covariance[8] = 1e6  # unknown, not NaN
+        pose = Pose(
+            robot=self._robot,
+            seq=self.seq,
+            stamp_ns=int(est.stamp_ns),
+            x=float(robot.x_m),
+            y=float(robot.y_m),
+            theta=wrap_angle(float(robot.theta_rad)),
+            vx=_finite(vx),
+            vy=_finite(vy),
+            omega=_finite(omega),
+            covariance=covariance,
+            corners_seen=int(est.corners_seen),
+            corners_matched=int(est.corners_matched),
+            residual_m=_finite(est.residual_m),
+            degenerate=bool(est.degenerate),
+            updated=bool(est.updated),
+            discontinuity=discontinuity,
+            scan_seq=int(scan_seq),
+        )
+        corners = Corners(
+            robot=self._robot,
+            seq=self.seq,
+            stamp_ns=int(est.stamp_ns),
+            corners=[
+                Corner(x=float(c.x_m), y=float(c.y_m), angle=float(c.angle_rad), matched=c.matched)
+                for c in est.corners
+                if math.isfinite(c.x_m) and math.isfinite(c.y_m) and math.isfinite(c.angle_rad)
+            ],
+        )
+        return pose, corners
+
+
+def _finite(value: float) -> float:
+    value = float(value)
+    return value if math.isfinite(value) else 0.0

@@ -1,0 +1,186 @@
+"""The Zenoh session configuration: safe loopback defaults, the operator's JSON5 merged over.
+
+Zenoh's own default configuration listens on every interface and scouts by multicast, so it is
+never used: every session starts from `loopback_defaults()` (no multicast, no gossip, no shared
+memory, the `[zenoh]` endpoints), and an optional operator JSON5 file (`zenoh.config_file`, e.g.
+the fleet TLS client of deploy/) is deep-merged over it: whatever the file sets wins, whatever it
+leaves out stays safe.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from daemon.config import ConfigError, ZenohConfig
+
+if TYPE_CHECKING:
+    import zenoh
+
+
+def loopback_defaults(
+    mode: str = "peer", listen: list[str] | None = None, connect: list[str] | None = None
+) -> dict[str, Any]:
+    """A Zenoh configuration (as a dict) that talks only through the given endpoints."""
+    return {
+        "mode": mode,
+        "listen": {"endpoints": list(listen or [])},
+        "connect": {"endpoints": list(connect or [])},
+        "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}},
+        # Shared memory would leave a /dev/shm file per session and cannot cross users anyway.
+        "transport": {"shared_memory": {"enabled": False}},
+    }
+
+
+def deep_merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
+    """`over` merged into a copy of `base`: nested objects merge, anything else is replaced."""
+    merged = dict(base)
+    for key, value in over.items():
+        if isinstance(value, dict) and isinstance(merged.get(key), dict):
+            merged[key] = deep_merge(merged[key], value)
+        else:
+            merged[key] = value
+    return merged
+
+
+def session_dict(zc: ZenohConfig) -> dict[str, Any]:
+    """The effective Zenoh configuration of `[zenoh]` as a dict.
+
+    Raises:
+        ConfigError: the operator's JSON5 file is unreadable or not a JSON5 object.
+    """
+    base = loopback_defaults(zc.mode, zc.listen, zc.connect)
+    if not zc.config_file:
+        return base
+    path = Path(zc.config_file)
+    try:
+        text = path.read_text()
+    except OSError as exc:
+        raise ConfigError(f"zenoh.config_file {path}: cannot read: {exc.strerror or exc}") from None
+    try:
+        operator = json.loads(json5_to_json(text))
+    except ValueError as exc:
+        raise ConfigError(f"zenoh.config_file {path}: not JSON5: {exc}") from None
+    if not isinstance(operator, dict):
+        raise ConfigError(f"zenoh.config_file {path}: must hold a JSON5 object")
+    return deep_merge(base, operator)
+
+
+def session_config(zc: ZenohConfig) -> zenoh.Config:
+    """The `zenoh.Config` for `[zenoh]`; Zenoh itself validates the merged result.
+
+    Raises:
+        ConfigError: unreadable operator file, or a configuration Zenoh refuses.
+    """
+    import zenoh
+
+    merged = session_dict(zc)
+    try:
+        return zenoh.Config.from_json5(json.dumps(merged))
+    except Exception as exc:  # zenoh raises its own ZError; any refusal is a config problem
+        raise ConfigError(f"zenoh configuration refused: {' '.join(str(exc).split())}") from None
+
+
+class SessionError(RuntimeError):
+    """The session could not be opened (e.g. the listen port is busy); a restart may help."""
+
+
+def open_session(zc: ZenohConfig) -> zenoh.Session:
+    """Open the one session of this process.
+
+    Raises:
+        ConfigError: the configuration is refused.
+        SessionError: Zenoh could not open it (a busy listen port, an unreachable router).
+    """
+    import zenoh
+
+    config = session_config(zc)
+    try:
+        return zenoh.open(config)
+    except Exception as exc:  # zenoh raises ZError with a multi-line message
+        raise SessionError(f"cannot open the Zenoh session: {' '.join(str(exc).split())}") from None
+
+
+def json5_to_json(text: str) -> str:
+    """Rewrite the JSON5 that Zenoh configs use as strict JSON.
+
+    Handles comments (// and /* */), single-quoted strings, unquoted keys, trailing commas and
+    leading '+' on numbers, which covers Zenoh's DEFAULT_CONFIG.json5 and hand-written files.
+
+    Raises:
+        ValueError: an unterminated string or comment.
+    """
+    out: list[str] = []
+    pending_comma = False
+    i, n = 0, len(text)
+
+    def emit(token: str) -> None:
+        nonlocal pending_comma
+        if pending_comma and token not in ("}", "]"):
+            out.append(",")
+        pending_comma = False
+        out.append(token)
+
+    while i < n:
+        ch = text[i]
+        if ch in "\"'":
+            j, chars = i + 1, []
+            while j < n and text[j] != ch:
+                if text[j] == "\\" and j + 1 < n:
+                    nxt = text[j + 1]
+                    if nxt == "\n":  # JSON5 line continuation
+                        j += 2
+                        continue
+                    chars.append(text[j : j + 2] if nxt != "'" else "'")
+                    j += 2
+                    continue
+                chars.append('\\"' if text[j] == '"' else text[j])
+                j += 1
+            if j >= n:
+                raise ValueError(f"unterminated string at offset {i}")
+            emit('"' + "".join(chars) + '"')
+            i = j + 1
+        elif text.startswith("//", i):
+            end = text.find("\n", i)
+            i = n if end < 0 else end
+        elif text.startswith("/*", i):
+            end = text.find("*/", i + 2)
+            if end < 0:
+                raise ValueError(f"unterminated comment at offset {i}")
+            i = end + 2
+        elif ch == ",":
+            if pending_comma:
+                raise ValueError(f"two commas at offset {i}")
+            pending_comma = True
+            i += 1
+        elif ch.isspace():
+            i += 1
+        elif ch.isalpha() or ch in "_$":
+            j = i
+            while j < n and (text[j].isalnum() or text[j] in "_$"):
+                j += 1
+            word = text[i:j]
+            k = j
+            while k < n and text[k].isspace():
+                k += 1
+            is_key = k < n and text[k] == ":"
+            emit(f'"{word}"' if is_key else word)
+            i = j
+        elif ch == "+" and i + 1 < n and (text[i + 1].isdigit() or text[i + 1] == "."):
+            i += 1  # JSON has no unary plus
+        else:
+            emit(ch)
+            i += 1
+    return "".join(out)
+
+
+__all__ = [
+    "SessionError",
+    "deep_merge",
+    "json5_to_json",
+    "loopback_defaults",
+    "open_session",
+    "session_config",
+    "session_dict",
+]

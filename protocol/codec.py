@@ -1,0 +1,149 @@
+"""Encode and decode lidarloc messages: JSON by default, MessagePack by configuration.
+
+Build one `Codec` per process and reuse it (msgspec's encoders and decoders are built once).
+The receiving side decodes by the sample's Zenoh encoding string, so a subscriber reads both wires.
+No NaN or infinity leaves `Codec.encode`: msgspec's JSON would turn them into `null` (and
+MessagePack would carry them), either of which breaks a subscriber, so they are refused here.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any, Literal, TypeVar
+
+import msgspec
+
+from protocol.messages import AnyMessage, Message, SetPoseRequest
+
+JSON = "application/json"
+MSGPACK = "application/msgpack"
+Wire = Literal["json", "msgpack"]
+WIRES: dict[str, str] = {"json": JSON, "msgpack": MSGPACK}
+
+# A decoded payload larger than this is refused unread (a status with device info is ~1 KiB).
+MAX_PAYLOAD_BYTES = 256 * 1024
+
+T = TypeVar("T")
+
+
+class CodecError(ValueError):
+    """A message could not be encoded or a payload could not be decoded."""
+
+
+class NonFiniteError(CodecError):
+    """A message holds NaN or infinity; it is never put on the wire."""
+
+
+def mime_of(encoding: object) -> str:
+    """The MIME part of a Zenoh encoding: "application/msgpack;x.v1" → "application/msgpack"."""
+    return str(encoding).split(";", 1)[0].strip().lower()
+
+
+def non_finite_path(obj: object, path: str = "$") -> str | None:
+    """Where the first NaN or infinity is inside `obj` (Struct, list, dict, scalar), or None."""
+    if isinstance(obj, float):
+        return None if math.isfinite(obj) else path
+    if isinstance(obj, msgspec.Struct):
+        for name in obj.__struct_fields__:
+            found = non_finite_path(getattr(obj, name), f"{path}.{name}")
+            if found:
+                return found
+    elif isinstance(obj, list | tuple):
+        for i, item in enumerate(obj):
+            found = non_finite_path(item, f"{path}[{i}]")
+            if found:
+                return found
+    elif isinstance(obj, dict):
+        for key, item in obj.items():
+            found = non_finite_path(item, f"{path}.{key}")
+            if found:
+                return found
+    return None
+
+
+class Codec:
+    """Encodes messages on one wire and decodes payloads of either wire.
+
+    Args:
+        wire: "json" (the default, readable by any client) or "msgpack" (smaller, faster).
+    """
+
+    def __init__(self, wire: Wire = "json") -> None:
+        if wire not in WIRES:
+            raise CodecError(f"unknown wire {wire!r}; expected json or msgpack")
+        self.wire: Wire = wire
+        self.encoding: str = WIRES[wire]
+        self._json_encoder = msgspec.json.Encoder()
+        self._msgpack_encoder = msgspec.msgpack.Encoder()
+        self._encode = (self._json_encoder if wire == "json" else self._msgpack_encoder).encode
+        self._decoders: dict[tuple[str, Any], Any] = {}
+        for wire_type in (AnyMessage, SetPoseRequest):
+            self._decoders[(JSON, wire_type)] = msgspec.json.Decoder(wire_type)
+            self._decoders[(MSGPACK, wire_type)] = msgspec.msgpack.Decoder(wire_type)
+
+    def encode(self, message: Message) -> bytes:
+        """The message's bytes on this codec's wire.
+
+        Raises:
+            NonFiniteError: some float in the message is NaN or infinite.
+        """
+        bad = non_finite_path(message)
+        if bad is not None:
+            raise NonFiniteError(f"{type(message).__name__} has a non-finite number at {bad}")
+        return self._encode(message)
+
+    def encode_json(self, obj: object) -> bytes:
+        """Any builtin or Struct as JSON (for replies that must be readable whatever the wire)."""
+        return self._json_encoder.encode(obj)
+
+    def decode(self, data: bytes, encoding: object = JSON) -> AnyMessage:
+        """Decode a payload by its Zenoh encoding (JSON or MessagePack) into a message.
+
+        Raises:
+            CodecError: unknown encoding, oversized, malformed, or not a valid message.
+        """
+        return self._decode(data, encoding, AnyMessage)  # type: ignore[no-any-return]
+
+    def decode_set_pose(self, data: bytes, encoding: object = JSON) -> SetPoseRequest:
+        """Decode a set_pose request; `kind` and `schema` may be omitted.
+
+        Raises:
+            CodecError: unknown encoding, oversized, malformed, wrong types or out of bounds.
+        """
+        return self._decode(data, encoding, SetPoseRequest)  # type: ignore[no-any-return]
+
+    def _decode(self, data: bytes, encoding: object, wire_type: Any) -> Any:
+        mime = mime_of(encoding)
+        if mime in ("", "zenoh/bytes", "text/plain", "zenoh/string"):
+            # The zenoh CLI and many tools send untyped bytes; our text wire is JSON.
+            mime = JSON
+        decoder = self._decoders.get((mime, wire_type))
+        if decoder is None:
+            raise CodecError(f"unsupported encoding {mime!r}; use {JSON} or {MSGPACK}")
+        if len(data) > MAX_PAYLOAD_BYTES:
+            raise CodecError(f"payload of {len(data)} bytes exceeds {MAX_PAYLOAD_BYTES}")
+        try:
+            return decoder.decode(data)
+        except (msgspec.DecodeError, msgspec.ValidationError) as exc:
+            raise CodecError(str(exc)) from None
+
+
+def to_builtins(message: Message) -> dict[str, Any]:
+    """A message as plain dicts, lists and numbers (for printing and JSON tools)."""
+    result: dict[str, Any] = msgspec.to_builtins(message)
+    return result
+
+
+__all__ = [
+    "JSON",
+    "MAX_PAYLOAD_BYTES",
+    "MSGPACK",
+    "WIRES",
+    "Codec",
+    "CodecError",
+    "NonFiniteError",
+    "Wire",
+    "mime_of",
+    "non_finite_path",
+    "to_builtins",
+]

@@ -1,0 +1,140 @@
+"""Helpers for the daemon tests: polling with a deadline, the daemon as a subprocess."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any, TypeVar
+
+import zenoh
+
+from daemon.zenoh_session import loopback_defaults
+from protocol import Codec, Message
+
+T = TypeVar("T")
+ROOT = Path(__file__).resolve().parents[2]
+CODEC = Codec()
+
+
+def poll(probe: Callable[[], T | None], timeout_s: float, interval_s: float = 0.02) -> T:
+    """Call `probe` until it returns something truthy, and return that; fail at the deadline."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        value = probe()
+        if value:
+            return value
+        if time.monotonic() > deadline:
+            raise AssertionError(f"condition not met within {timeout_s} s: {probe}")
+        time.sleep(interval_s)
+
+
+def client_session(*endpoints: str, mode: str = "client") -> zenoh.Session:
+    """A loopback Zenoh client (no scouting) connected to `endpoints`, retried until it connects."""
+    config = json.dumps(loopback_defaults(mode, connect=list(endpoints)))
+
+    def try_open() -> zenoh.Session | None:
+        try:
+            return zenoh.open(zenoh.Config.from_json5(config))
+        except zenoh.ZError:
+            return None  # the daemon is not listening yet
+
+    return poll(try_open, timeout_s=15.0, interval_s=0.1)
+
+
+class Collector:
+    """Decodes every sample on a key expression into a thread-safe list of (key, message)."""
+
+    def __init__(self, session: zenoh.Session, keyexpr: str) -> None:
+        self._lock = threading.Lock()
+        self._items: list[tuple[str, Message, float]] = []
+        self.sub = session.declare_subscriber(keyexpr, self._on_sample)
+
+    def _on_sample(self, sample: zenoh.Sample) -> None:
+        message = CODEC.decode(sample.payload.to_bytes(), str(sample.encoding))
+        with self._lock:
+            self._items.append((str(sample.key_expr), message, time.monotonic()))
+
+    def items(self) -> list[tuple[str, Message, float]]:
+        with self._lock:
+            return list(self._items)
+
+    def messages(self, kind: type[Any], since_s: float = 0.0) -> list[Any]:
+        return [m for _, m, t in self.items() if isinstance(m, kind) and t >= since_s]
+
+    def close(self) -> None:
+        self.sub.undeclare()
+
+
+def query(session: zenoh.Session, key: str, payload: bytes | None = None) -> list[tuple[bool, Any]]:
+    """A get: each reply as (ok, decoded message)."""
+    replies = []
+    for reply in session.get(key, payload=payload, timeout=5.0):
+        sample = reply.ok if reply.ok is not None else reply.err
+        replies.append((reply.ok is not None, CODEC.decode(sample.payload.to_bytes(),
+                                                           str(sample.encoding))))
+    return replies
+
+
+def daemon_config(
+    robot: str, listen_port: int | None, *, port: str | None = None, extra: str = "",
+    mode: str = "peer", connect: tuple[str, ...] = (), encoding: str = "json",
+) -> str:
+    """A TOML configuration: the embedded sim unless `port` (an RPLIDAR path) is given."""
+    listen = [f"tcp/127.0.0.1:{listen_port}"] if listen_port else []
+    lines = [
+        f'[robot]\nid = "{robot}"',
+        f'[lidar]\nmodel = "rplidar"\nport = "{port}"' if port else '[lidar]\nmodel = "sim"',
+        f'[zenoh]\nmode = "{mode}"\nlisten = {json.dumps(listen)}',
+        f'connect = {json.dumps(list(connect))}\nencoding = "{encoding}"',
+        '[log]\nformat = "json"\nlevel = "info"',
+        extra,
+    ]
+    return "\n".join(lines) + "\n"
+
+
+class DaemonProcess:
+    """`python -m daemon run --config FILE` as a subprocess, its logs in a file."""
+
+    def __init__(
+        self, tmp_path: Path, name: str, config_text: str, env: dict[str, str] | None = None
+    ) -> None:
+        self.config_path = tmp_path / f"{name}.toml"
+        self.config_path.write_text(config_text)
+        self.log_path = tmp_path / f"{name}.log"
+        self._log = self.log_path.open("wb")
+        environment = dict(os.environ, PYTHONUNBUFFERED="1")
+        for name in ("NOTIFY_SOCKET", "WATCHDOG_USEC", "WATCHDOG_PID"):
+            environment.pop(name, None)  # never talk to a real systemd from a test
+        environment.update(env or {})
+        self.proc = subprocess.Popen(
+            [sys.executable, "-m", "daemon", "run", "--config", str(self.config_path)],
+            cwd=ROOT, stdout=self._log, stderr=subprocess.STDOUT, env=environment,
+        )
+
+    def logs(self) -> str:
+        return self.log_path.read_text(errors="replace")
+
+    def signal(self, signum: int) -> None:
+        self.proc.send_signal(signum)
+
+    def wait(self, timeout_s: float) -> int:
+        return self.proc.wait(timeout_s)
+
+    def stop(self) -> int:
+        """SIGTERM, then SIGKILL if it does not exit in time; the exit code."""
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGTERM)
+            try:
+                self.proc.wait(5.0)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait(5.0)
+        self._log.close()
+        return int(self.proc.returncode)

@@ -1,0 +1,117 @@
+"""Configuration: defaults that work, unknown keys refused, one-line errors, exit 78."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from daemon.config import Config, ConfigError, load_config, parse_config, to_toml
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+class TestDecode:
+    def test_no_file_is_the_embedded_default(self) -> None:
+        """Without a file the daemon runs the simulated lidar on a loopback-only peer."""
+        config = load_config(None)
+        assert config.lidar.model == "sim"
+        assert config.zenoh.mode == "peer"
+        assert config.zenoh.listen == ["tcp/127.0.0.1:7447"]
+        assert config.zenoh.encoding == "json"
+
+    def test_the_design_example_decodes(self) -> None:
+        """The configuration block of DESIGN.md is accepted as written."""
+        text = """
+[robot]
+id = "z250-01"
+[lidar]
+model = "rplidar"
+port = "/dev/lidar"
+baud = 115200
+mount = { x = 0.1, y = 0.0, yaw = 3.14159 }
+[estimator]
+mode = "paper"
+[zenoh]
+mode = "client"
+listen = []
+connect = ["tcp/127.0.0.1:7447"]
+config_file = ""
+[log]
+level = "debug"
+"""
+        config = parse_config(text)
+        assert config.lidar.mount.yaw == pytest.approx(3.14159)
+        assert config.estimator.mode == "paper"
+        assert config.zenoh.connect == ["tcp/127.0.0.1:7447"]
+
+    def test_printed_config_reads_back_equal(self) -> None:
+        """--print-config output is a TOML file that decodes to the same configuration."""
+        config = parse_config('[robot]\nid = "r-7"\n[zenoh]\nencoding = "msgpack"\n')
+        assert parse_config(to_toml(config)) == config
+        assert parse_config(to_toml(Config())) == Config()
+
+    def test_relative_zenoh_file_is_relative_to_the_toml(self, tmp_path: Path) -> None:
+        """zenoh.config_file may be relative; it is resolved against the TOML file's folder."""
+        path = tmp_path / "robot.toml"
+        path.write_text('[zenoh]\nconfig_file = "zenoh/client.json5"\n')
+        assert load_config(path).zenoh.config_file == str(tmp_path / "zenoh" / "client.json5")
+
+    @pytest.mark.parametrize(
+        ("text", "why"),
+        [
+            ("[lidar]\nmodle = 'rplidar'\n", "unknown field `modle`"),
+            ("[lidr]\n", "unknown field `lidr`"),
+            ("[robot]\nid = 'a/b'\n", "robot id"),
+            ("[robot]\nid = '*'\n", "robot id"),
+            ("[lidar]\nbaud = 'fast'\n", "Expected `int`"),
+            ("[lidar]\nmodel = 'velodyne'\n", "velodyne"),
+            ("[lidar.mount]\nx = nan\n", "finite"),
+            ("[daemon]\nbackoff_min_s = 0\n", "> 0.0"),
+            ("[daemon]\nbackoff_min_s = 3\nbackoff_max_s = 1\n", "backoff_max_s"),
+            ("[zenoh]\nlisten = 'tcp/127.0.0.1:1'\n", "array"),
+            ("[zenoh\n", "line 1"),
+        ],
+    )
+    def test_bad_configs_raise_one_line(self, text: str, why: str) -> None:
+        """Every kind of mistake gives a ConfigError naming the file and saying what is wrong."""
+        with pytest.raises(ConfigError, match=r"robot\.toml: ") as info:
+            parse_config(text, "robot.toml")
+        assert why in str(info.value)
+        assert "\n" not in str(info.value)
+
+    def test_missing_file_is_a_config_error(self, tmp_path: Path) -> None:
+        """An unreadable path is reported as such, not as a traceback."""
+        with pytest.raises(ConfigError, match="cannot read"):
+            load_config(tmp_path / "absent.toml")
+
+
+class TestCommandLine:
+    def run(self, *args: str) -> subprocess.CompletedProcess[str]:
+        return subprocess.run(
+            [sys.executable, "-m", "daemon", "run", *args],
+            cwd=ROOT, capture_output=True, text=True, timeout=30,
+        )
+
+    def test_unknown_key_exits_78_with_one_line(self, tmp_path: Path) -> None:
+        """`lidarloc run --config BAD` exits 78 and prints exactly one line, no traceback."""
+        bad = tmp_path / "bad.toml"
+        bad.write_text("[lidar]\nmodel = 'rplidar'\nspeed = 3\n")
+        result = self.run("--config", str(bad))
+        assert result.returncode == 78
+        assert result.stdout == ""
+        lines = result.stderr.strip().splitlines()
+        assert len(lines) == 1
+        assert "unknown field `speed`" in lines[0]
+
+    def test_print_config_prints_the_effective_config(self, tmp_path: Path) -> None:
+        """--print-config prints TOML with the file's values and every default, and exits 0."""
+        path = tmp_path / "r.toml"
+        path.write_text("[robot]\nid = 'r9'\n")
+        result = self.run("--config", str(path), "--print-config")
+        assert result.returncode == 0, result.stderr
+        config = parse_config(result.stdout)
+        assert config.robot.id == "r9"
+        assert config.zenoh == Config().zenoh

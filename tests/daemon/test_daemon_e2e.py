@@ -1,0 +1,239 @@
+"""The daemon end to end: a subprocess on a fake RPLIDAR pty, watched over real Zenoh sessions.
+
+One daemon and one fake device serve the whole module (starting them is the slow part); the
+tests run in file order and the device unplug test comes last.
+"""
+
+from __future__ import annotations
+
+import itertools
+import json
+import math
+import os
+import shutil
+import subprocess
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+import pytest
+import zenoh
+from _support import ROOT, Collector, DaemonProcess, client_session, daemon_config, poll, query
+from conftest import free_port
+
+from drivers.fake import SimDevice, make_fake
+from drivers.sim import SimScan
+from estimator.types import Pose2
+from protocol import ErrorReply, Pose, SetPoseReply, Status, robot_keys
+
+KEYS = robot_keys("r1")
+
+
+@dataclass
+class Rig:
+    fake: SimDevice
+    daemon: DaemonProcess
+    endpoint: str
+    client: zenoh.Session
+    collector: Collector
+
+
+@pytest.fixture(scope="module")
+def rig(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Rig]:
+    tmp = tmp_path_factory.mktemp("e2e")
+    link = tmp / "lidar"
+    fake = make_fake("rplidar", link=link, history=600)
+    fake.start()
+    port = free_port()
+    daemon = DaemonProcess(tmp, "r1", daemon_config("r1", port, port=str(link)))
+    endpoint = f"tcp/127.0.0.1:{port}"
+    client = client_session(endpoint)
+    collector = Collector(client, KEYS.all)
+    try:
+        poll(lambda: collector.messages(Pose), timeout_s=20.0)
+        yield Rig(fake, daemon, endpoint, client, collector)
+    finally:
+        collector.close()
+        client.close()
+        rc = daemon.stop()
+        fake.stop()
+        assert rc == 0, daemon.logs()[-3000:]
+
+
+def scan_of(fake: SimDevice, pose: Pose) -> SimScan:
+    """The simulated revolution a pose was computed from, matched by its first-beam time."""
+    stamp_mono_s = pose.stamp_ns / 1e9 - (time.time() - time.monotonic())
+    best = min(list(fake.history), key=lambda s: abs(fake.wall_time(s.start_s) - stamp_mono_s))
+    assert abs(fake.wall_time(best.start_s) - stamp_mono_s) < 0.05, "no revolution matches"
+    return best
+
+
+def as_pose2(pose: Pose) -> Pose2:
+    return Pose2(pose.x, pose.y, pose.theta)
+
+
+class TestStream:
+    def test_liveliness_token_is_declared(self, rig: Rig) -> None:
+        """A liveliness get finds robots/r1/lidarloc/alive while the daemon runs."""
+        replies = rig.client.liveliness().get("robots/*/lidarloc/alive", timeout=5.0)
+        assert [str(r.ok.key_expr) for r in replies if r.ok] == [KEYS.alive]
+
+    def test_poses_at_scan_rate_follow_the_truth(self, rig: Rig) -> None:
+        """Over a stretch of motion, poses arrive at ~10 Hz and their motion matches the truth.
+
+        The window starts once the simulated robot moves; the relative motion between its first
+        and last pose, and the path length, are compared with the simulator's robot poses.
+        """
+        sim = rig.fake.simulator
+
+        def moving() -> bool:
+            history = rig.fake.history
+            return bool(history) and sim.trajectory.velocity_at(history[-1].start_s)[0] > 0.3
+
+        poll(moving, timeout_s=20.0)
+        since = time.monotonic()
+        time.sleep(4.0)  # collect: the subscriber runs meanwhile
+        poses = [p for p in rig.collector.messages(Pose, since) if not p.discontinuity]
+        rate_hz = (len(poses) - 1) / ((poses[-1].stamp_ns - poses[0].stamp_ns) / 1e9)
+        assert 9.0 < rate_hz < 11.0
+        assert all(b.seq > a.seq for a, b in itertools.pairwise(poses))
+
+        truth = [sim.truth_robot_pose(scan_of(rig.fake, p).start_s) for p in poses]
+        # Path length over every 5th pose (0.5 s): long enough steps that per-scan jitter of a
+        # few cm does not dominate, short enough to follow the turns.
+        est_xy = [(p.x, p.y) for p in poses[::5]]
+        truth_xy = [(t.x_m, t.y_m) for t in truth[::5]]
+        path_truth = sum(math.dist(a, b) for a, b in itertools.pairwise(truth_xy))
+        path_est = sum(math.dist(a, b) for a, b in itertools.pairwise(est_xy))
+        assert path_truth > 0.5, "the robot should have moved in the window"
+        assert path_est == pytest.approx(path_truth, rel=0.15)
+
+        rel_truth = truth[0].between(truth[-1])
+        rel_est = as_pose2(poses[0]).between(as_pose2(poses[-1]))
+        error_m = math.dist((rel_truth.x_m, rel_truth.y_m), (rel_est.x_m, rel_est.y_m))
+        assert error_m < 0.05 * path_truth + 0.05
+        assert abs(math.remainder(rel_truth.theta_rad - rel_est.theta_rad, math.tau)) < 0.05
+
+    def test_every_pose_is_finite_and_well_formed(self, rig: Rig) -> None:
+        """No NaN, theta wrapped to (−π, π], a symmetric 3×3 covariance, frame odom."""
+        for pose in rig.collector.messages(Pose):
+            values = [pose.x, pose.y, pose.theta, pose.vx, pose.vy, pose.omega, *pose.covariance]
+            assert all(math.isfinite(v) for v in values)
+            assert -math.pi < pose.theta <= math.pi
+            cov = pose.covariance
+            assert (cov[1], cov[2], cov[5]) == (cov[3], cov[6], cov[7])
+            assert pose.frame == "odom"
+
+    def test_status_is_published_and_queryable(self, rig: Rig) -> None:
+        """Status arrives at ~1 Hz; a query answers it at once; the counters move."""
+        since = time.monotonic()
+        poll(lambda: len(rig.collector.messages(Status, since)) >= 2, timeout_s=5.0)
+        (ok, status), = query(rig.client, KEYS.status)
+        assert ok and isinstance(status, Status)
+        assert status.state == "ok"
+        assert status.scan_rate_hz == pytest.approx(10.0, rel=0.25)  # a loaded 2-core CI box
+        assert status.counters.scans > 10 and status.counters.frames_good > 1000
+        assert status.counters.poses > 10 and status.counters.bad_checksum == 0
+        assert status.device.startswith("rplidar:")
+
+    def test_pose_is_queryable(self, rig: Rig) -> None:
+        """A get on the pose key answers the latest pose."""
+        (ok, pose), = query(rig.client, KEYS.pose)
+        assert ok and isinstance(pose, Pose) and pose.robot == "r1"
+
+    def test_zenoh_cli_decodes_a_pose(self, rig: Rig) -> None:
+        """The `zenoh` tool with the shipped loopback client config reads a pose as JSON."""
+        cli = shutil.which("zenoh", path=str(Path(ROOT, ".venv", "bin"))) or shutil.which("zenoh")
+        if cli is None:
+            pytest.skip("the zenoh CLI (zenoh-cli, a test dependency) is not installed")
+        out = subprocess.run(
+            ["timeout", "20", cli, "--config", str(ROOT / "deploy/zenoh/cli-client.json5"),
+             "--cfg", f'connect/endpoints:["{rig.endpoint}"]',
+             "get", "-s", KEYS.pose, "--decoder", "json", "--line", "{value}"],
+            capture_output=True, text=True, timeout=30,
+        )
+        assert out.returncode == 0, out.stderr
+        line = next(line for line in out.stdout.splitlines() if line.strip().startswith("{"))
+        pose = json.loads(line)
+        assert pose["kind"] == "pose" and pose["robot"] == "r1" and math.isfinite(pose["x"])
+
+
+class TestSetPose:
+    def test_set_pose_moves_the_pose(self, rig: Rig) -> None:
+        """After set_pose the next pose is there (flagged discontinuity); poses go on from it."""
+        (ok, reply), = query(rig.client, KEYS.set_pose, b'{"x": 10.0, "y": -3.0, "theta": 7.0}')
+        assert ok and isinstance(reply, SetPoseReply)
+        assert reply.theta == pytest.approx(math.remainder(7.0, math.tau))
+        since = time.monotonic()
+        poll(lambda: len(rig.collector.messages(Pose, since)) >= 5, timeout_s=5.0)
+        after = rig.collector.messages(Pose, since)
+        jump = next(p for p in after if p.discontinuity)
+        assert (jump.x, jump.y) == pytest.approx((10.0, -3.0), abs=0.15)
+        later = after[-1]
+        assert math.dist((later.x, later.y), (10.0, -3.0)) < 1.0
+
+    @pytest.mark.parametrize(
+        "payload",
+        [
+            b'{"x": 1, "y": 2}',
+            b'{"x": "1", "y": 2, "theta": 0}',
+            b'{"x": 1e12, "y": 0, "theta": 0}',
+            b'{"x": NaN, "y": 0, "theta": 0}',
+            b"not json",
+            b"",
+            b'{"x": 1, "y": 2, "theta": 0, "pad": "' + b"a" * 10000 + b'"}',
+        ],
+        ids=["missing", "wrong-type", "huge", "nan", "garbage", "empty", "oversized"],
+    )
+    def test_bad_payload_gets_an_error_and_changes_nothing(self, rig: Rig, payload: bytes) -> None:
+        """A bad set_pose request gets one error reply and the pose stream does not jump."""
+        before = rig.collector.messages(Pose)[-1]
+        (ok, reply), = query(rig.client, KEYS.set_pose, payload)
+        assert not ok and isinstance(reply, ErrorReply) and reply.error
+        since = time.monotonic()
+        poll(lambda: len(rig.collector.messages(Pose, since)) >= 3, timeout_s=5.0)
+        after = rig.collector.messages(Pose, since)
+        assert not any(p.discontinuity for p in after)
+        assert math.dist((after[0].x, after[0].y), (before.x, before.y)) < 1.0
+
+
+class TestDevice:
+    def test_unplug_is_reported_and_replug_recovers(self, rig: Rig) -> None:
+        """Unplugged: status says no_device within 1 s. Replugged: poses resume, flagged; the
+        reconnects leak neither file descriptors nor threads."""
+        pid = rig.daemon.proc.pid
+        fds_before, threads_before = open_fds(pid), thread_count(pid)
+        rig.fake.unplug()
+        unplugged = time.monotonic()
+        no_device = poll(
+            lambda: next((s for s in rig.collector.messages(Status, unplugged)
+                          if s.state == "no_device"), None),
+            timeout_s=3.0,
+        )
+        assert no_device.last_error
+        assert time.monotonic() - unplugged < 1.5
+        time.sleep(1.0)  # stay unplugged over a few reconnect attempts
+        (ok, status), = query(rig.client, KEYS.status)
+        assert ok and status.state == "no_device" and status.counters.device_errors >= 1
+
+        rig.fake.replug()
+        replugged = time.monotonic()
+        first = poll(lambda: next(iter(rig.collector.messages(Pose, replugged)), None),
+                     timeout_s=5.0)
+        assert first.discontinuity
+        assert time.monotonic() - replugged < 2.0
+        poll(lambda: any(ok and m.state == "ok" for ok, m in query(rig.client, KEYS.status)),
+             timeout_s=3.0)
+        (_, status), = query(rig.client, KEYS.status)
+        assert status.counters.device_opens >= 2
+        assert open_fds(pid) == fds_before
+        assert thread_count(pid) == threads_before
+
+
+def open_fds(pid: int) -> int:
+    return len(os.listdir(f"/proc/{pid}/fd"))
+
+
+def thread_count(pid: int) -> int:
+    return len(os.listdir(f"/proc/{pid}/task"))

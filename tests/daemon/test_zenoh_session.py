@@ -1,0 +1,110 @@
+"""The Zenoh session: loopback defaults, the operator's JSON5 merged over, never the defaults."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+import zenoh
+from _support import poll
+
+from daemon.config import ConfigError, ZenohConfig
+from daemon.zenoh_session import (
+    SessionError,
+    json5_to_json,
+    open_session,
+    session_config,
+    session_dict,
+)
+
+
+class TestDefaults:
+    def test_loopback_only_and_no_scouting(self) -> None:
+        """The default session listens on 127.0.0.1 only with multicast and gossip off."""
+        merged = session_dict(ZenohConfig())
+        assert merged["listen"]["endpoints"] == ["tcp/127.0.0.1:7447"]
+        assert merged["scouting"] == {"multicast": {"enabled": False}, "gossip": {"enabled": False}}
+        config = session_config(ZenohConfig())
+        assert json.loads(config.get_json("scouting/multicast/enabled")) is False
+        assert json.loads(config.get_json("scouting/gossip/enabled")) is False
+        assert json.loads(config.get_json("listen/endpoints")) == ["tcp/127.0.0.1:7447"]
+
+
+class TestOperatorFile:
+    def test_operator_json5_wins_and_keeps_safe_defaults(self, tmp_path: Path) -> None:
+        """Keys the operator sets win; keys left out keep the loopback defaults."""
+        path = tmp_path / "fleet.json5"
+        path.write_text(
+            """// a fleet client
+            {
+              mode: 'client',
+              connect: { endpoints: ["tcp/127.0.0.1:17447",], },  /* trailing commas */
+              transport: { link: { tx: { lease: 5000 } } },
+            }"""
+        )
+        merged = session_dict(ZenohConfig(config_file=str(path)))
+        assert merged["mode"] == "client"
+        assert merged["connect"]["endpoints"] == ["tcp/127.0.0.1:17447"]
+        assert merged["scouting"]["multicast"]["enabled"] is False
+        assert merged["transport"]["shared_memory"]["enabled"] is False
+        assert merged["transport"]["link"]["tx"]["lease"] == 5000
+        config = session_config(ZenohConfig(config_file=str(path)))
+        assert json.loads(config.get_json("mode")) == "client"
+
+    @pytest.mark.parametrize("text", ["{ mode: 'peer'", "[1, 2]", "{ mode: 'banana' }"])
+    def test_bad_operator_files_are_config_errors(self, tmp_path: Path, text: str) -> None:
+        """Unparsable JSON5, a non-object, or a value Zenoh refuses give a ConfigError."""
+        path = tmp_path / "z.json5"
+        path.write_text(text)
+        with pytest.raises(ConfigError):
+            session_config(ZenohConfig(config_file=str(path)))
+
+    def test_missing_operator_file(self, tmp_path: Path) -> None:
+        """A config_file that does not exist is a ConfigError naming it."""
+        with pytest.raises(ConfigError, match=r"absent\.json5"):
+            session_config(ZenohConfig(config_file=str(tmp_path / "absent.json5")))
+
+
+class TestJson5:
+    def test_json5_features(self) -> None:
+        """Comments, unquoted keys, single quotes, trailing commas and '+' become strict JSON."""
+        text = "{a: 1, /* c */ 'b': 'it\\'s', c: [+1, 2,], // x\n d: {e: true,},}"
+        expected = {"a": 1, "b": "it's", "c": [1, 2], "d": {"e": True}}
+        assert json.loads(json5_to_json(text)) == expected
+
+    def test_slashes_inside_strings_are_not_comments(self) -> None:
+        """Endpoints contain '//' and '/*'; inside strings they stay text."""
+        text = '{ e: ["tcp/127.0.0.1:7447", "a/*b", "x//y"] }'
+        assert json.loads(json5_to_json(text)) == {"e": ["tcp/127.0.0.1:7447", "a/*b", "x//y"]}
+
+
+class TestOpen:
+    def test_busy_port_is_a_session_error(self, port: int) -> None:
+        """A listen port already taken gives a SessionError (a restart may help), not a crash."""
+        zc = ZenohConfig(listen=[f"tcp/127.0.0.1:{port}"])
+        first = open_session(zc)
+        try:
+            with pytest.raises(SessionError, match="cannot open"):
+                open_session(zc)
+        finally:
+            first.close()
+
+    def test_two_sessions_talk_on_loopback(self, port: int) -> None:
+        """A peer from our defaults and a client connecting to it exchange a sample."""
+        peer = open_session(ZenohConfig(listen=[f"tcp/127.0.0.1:{port}"]))
+        client = open_session(
+            ZenohConfig(mode="client", listen=[], connect=[f"tcp/127.0.0.1:{port}"])
+        )
+        try:
+            sub = client.declare_subscriber("t/k", zenoh.handlers.FifoChannel(8))
+
+            def put_and_receive() -> zenoh.Sample | None:
+                peer.put("t/k", b"hello")  # repeated: the first puts may precede the route
+                return sub.try_recv()
+
+            sample = poll(put_and_receive, timeout_s=5.0)
+            assert sample.payload.to_bytes() == b"hello"
+        finally:
+            client.close()
+            peer.close()
