@@ -23,7 +23,7 @@ class Estimator(Protocol):
         """Take the next scan (in acquisition order) and return the pose after it."""
         ...
 
-    def reset(self, pose: Pose2 = Pose2()) -> None:
+    def reset(self, pose: Pose2 = Pose2()) -> None:  # noqa: B008 (Pose2 is frozen)
         """Forget the past and continue from `pose` (laser in odom) at the next scan."""
         ...
 

@@ -1,0 +1,47 @@
+"""An honest pose covariance: from the information matrix, inflated where it is degenerate."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from estimator.scan import FloatArray
+
+# Rotation is compared with translation at this lever arm (a metre of wall per radian).
+LEVER_M = 1.0
+
+
+def covariance_from_information(
+    info: FloatArray, noise_scale: float, degenerate_ratio: float, degenerate_sigma_m: float
+) -> tuple[FloatArray, bool]:
+    """Covariance (x, y, θ) from a 3×3 information matrix.
+
+    Directions whose information is below `degenerate_ratio` of the strongest (rotation scaled
+    by `LEVER_M`) are unconstrained by the geometry: a corridor's axis, a single wall. They get
+    the variance `degenerate_sigma_m²` instead of the meaningless inverse, and the result is
+    flagged degenerate.
+
+    Args:
+        info: information matrix of (x, y, θ), assuming the nominal point noise.
+        noise_scale: measured / nominal residual standard deviation (≥ 1 inflates).
+        degenerate_ratio: eigenvalue ratio below which a direction is degenerate.
+        degenerate_sigma_m: standard deviation given to degenerate directions.
+
+    Returns:
+        The 3×3 covariance and whether any direction was degenerate.
+    """
+    scale = np.array([1.0, 1.0, 1.0 / LEVER_M])
+    info_s = info * scale[:, None] * scale[None, :]
+    lam, vec = np.linalg.eigh(0.5 * (info_s + info_s.T))
+    lam_max = float(lam[-1])
+    weak = lam <= max(lam_max, 1e-12) * degenerate_ratio
+    var = np.where(weak, degenerate_sigma_m**2, noise_scale**2 / np.maximum(lam, 1e-300))
+    cov_s = (vec * var[None, :]) @ vec.T
+    cov = cov_s * scale[:, None] * scale[None, :]
+    return 0.5 * (cov + cov.T), bool(weak.any())
+
+
+def rotate_covariance(cov: FloatArray, theta_rad: float) -> FloatArray:
+    """The covariance of (x, y, θ) expressed in axes rotated by `theta_rad`."""
+    c, s = np.cos(theta_rad), np.sin(theta_rad)
+    rot = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    return np.asarray(rot @ cov @ rot.T)

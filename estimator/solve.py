@@ -1,0 +1,105 @@
+"""Pose solvers: closed-form rigid fits from point pairs, and the Gauss-Newton normal equations.
+
+A transform is (x, y, θ) mapping source coordinates p to R(θ)p + t (the current scan in the
+reference frame). Everything is vectorised; nothing here loops over points.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from estimator.scan import FloatArray
+
+
+def rigid_from_two_pairs(
+    src_a: FloatArray, src_b: FloatArray, dst_a: FloatArray, dst_b: FloatArray
+) -> tuple[FloatArray, FloatArray]:
+    """Rigid transforms mapping each source pair onto its destination pair (the paper's case).
+
+    The rotation turns the source chord a→b onto the destination chord; the translation then
+    maps the pair's midpoint. Rows are independent hypotheses.
+
+    Returns:
+        theta_rad (k,), t_m (k, 2).
+    """
+    ds, dd = src_b - src_a, dst_b - dst_a
+    theta = np.arctan2(ds[:, 0] * dd[:, 1] - ds[:, 1] * dd[:, 0], np.sum(ds * dd, axis=1))
+    c, s = np.cos(theta), np.sin(theta)
+    ms, md = 0.5 * (src_a + src_b), 0.5 * (dst_a + dst_b)
+    t = md - np.column_stack((c * ms[:, 0] - s * ms[:, 1], s * ms[:, 0] + c * ms[:, 1]))
+    return theta, t
+
+
+def weighted_kabsch(src: FloatArray, dst: FloatArray, weight: FloatArray) -> FloatArray:
+    """The weighted least-squares rigid transform (2D Kabsch/Umeyama without scale).
+
+    Minimises Σ w_i ‖R src_i + t − dst_i‖² in closed form.
+
+    Returns:
+        (x, y, θ).
+    """
+    w = weight / max(float(weight.sum()), 1e-300)
+    cs, cd = w @ src, w @ dst
+    a, b = src - cs, dst - cd
+    cross = float(np.sum(w * (a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0])))
+    dot = float(np.sum(w * (a[:, 0] * b[:, 0] + a[:, 1] * b[:, 1])))
+    theta = math.atan2(cross, dot)
+    c, s = math.cos(theta), math.sin(theta)
+    return np.array([cd[0] - (c * cs[0] - s * cs[1]), cd[1] - (s * cs[0] + c * cs[1]), theta])
+
+
+def apply(x: FloatArray, pts: FloatArray) -> FloatArray:
+    """R(θ)·p + t for every row p."""
+    c, s = math.cos(float(x[2])), math.sin(float(x[2]))
+    return np.column_stack(
+        (c * pts[:, 0] - s * pts[:, 1] + x[0], s * pts[:, 0] + c * pts[:, 1] + x[1])
+    )
+
+
+def point_to_point_system(
+    p_ref: FloatArray, rot_q: FloatArray, target: FloatArray, info: FloatArray
+) -> tuple[FloatArray, FloatArray]:
+    """Normal equations of 2D residuals p − target, each with a 2×2 information matrix."""
+    r = p_ref - target
+    # J_i = [[1, 0, −(Rq)_y], [0, 1, (Rq)_x]]
+    jac = np.zeros((r.shape[0], 2, 3))
+    jac[:, 0, 0] = jac[:, 1, 1] = 1.0
+    jac[:, 0, 2] = -rot_q[:, 1]
+    jac[:, 1, 2] = rot_q[:, 0]
+    ij = info @ jac
+    h = np.einsum("nki,nkj->ij", jac, ij)
+    g = np.einsum("nki,nk->i", ij, r)
+    return h, g
+
+
+def solve3(a: FloatArray, b: FloatArray) -> FloatArray | None:
+    """x with a x = b for a symmetric positive definite 3×3 `a` (Cholesky in plain floats).
+
+    numpy's general solver costs more than the whole Gauss-Newton iteration around it at this
+    size. Returns None when `a` is not positive definite or anything is not finite.
+    """
+    (a00, a01, a02), (_, a11, a12), (_, _, a22) = a.tolist()
+    b0, b1, b2 = b.tolist()
+    if not a00 > 0.0:
+        return None
+    l00 = math.sqrt(a00)
+    l10, l20 = a01 / l00, a02 / l00
+    d1 = a11 - l10 * l10
+    if not d1 > 0.0:
+        return None
+    l11 = math.sqrt(d1)
+    l21 = (a12 - l20 * l10) / l11
+    d2 = a22 - l20 * l20 - l21 * l21
+    if not d2 > 0.0:
+        return None
+    l22 = math.sqrt(d2)
+    y0 = b0 / l00
+    y1 = (b1 - l10 * y0) / l11
+    y2 = (b2 - l20 * y0 - l21 * y1) / l22
+    x2 = y2 / l22
+    x1 = (y1 - l21 * x2) / l11
+    x0 = (y0 - l10 * x1 - l20 * x2) / l00
+    out = np.array([x0, x1, x2])
+    return out if bool(np.all(np.isfinite(out))) else None
