@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 import time
+from collections import deque
 from collections.abc import Callable, Sequence
 from types import TracebackType
 from typing import Self, TypeVar
@@ -16,6 +17,19 @@ from estimator.scan import Scan
 
 F = TypeVar("F")
 READ_CHUNK = 65536
+# Batching: while far from the next scan boundary, reads gather bytes before decoding; the last
+# `1 / BOUNDARY_GUARD` of a scan's bytes are decoded as they come, so a finished scan is returned
+# by the read that completes it. The guard absorbs scan-to-scan size changes (motor speed).
+BOUNDARY_GUARD = 10
+MIN_BATCH_BYTES = 64
+# Far from a boundary the gathering waits for whole batches instead of waking for every USB or
+# UART burst: it sleeps for the time the missing bytes take at the fastest recent byte rate
+# (so it wakes at or before the batch is in), then takes what came; never longer than a read
+# timeout. Waits shorter than this are left to blocking reads. Only for a stream that flows
+# through the whole scan: a device that sends each scan in one burst after a pause (Hokuyo MD)
+# has an average byte rate far below the burst's, so its reads always block instead.
+MIN_SLEEP_S = 0.002
+MAX_PAUSE_FRACTION = 0.25  # a pause after a scan longer than this part of the period: a burst
 
 
 class BaseDriver:
@@ -24,12 +38,13 @@ class BaseDriver:
     Args:
         port: device path or pyserial URL.
         baud: line speed.
-        timeout_s: the longest one `read_scans` call blocks.
+        timeout_s: the longest one transport read blocks; a `read_scans` call that is
+            gathering a batch (see there) may take up to twice this.
         stall_timeout_s: `read_scans` raises `DeviceTimeout` after this long without a byte
             while the device should be streaming, so the daemon reconnects.
-        coalesce_s: after the first bytes of a read, wait this long and take what else came,
-            so that one decode handles several small frames (an LD06 packet is 47 bytes every
-            2.7 ms); adds at most this much latency. 0 disables.
+        coalesce_s: after the first bytes of a read, sleep this long and take what else came;
+            adds up to this much latency to every scan. 0 (the default) disables it: reads
+            batch small frames by themselves while no scan boundary is near (see `read_scans`).
         reply_timeout_s: how long to wait for the answer to a command.
         capture_path: record every byte read and written to this capture file.
         capture_notes: provenance items for the capture header (site, firmware, …).
@@ -46,7 +61,7 @@ class BaseDriver:
         timeout_s: float = 0.1,
         stall_timeout_s: float = 2.0,
         reply_timeout_s: float = 1.0,
-        coalesce_s: float = 0.01,
+        coalesce_s: float = 0.0,
         capture_path: str | os.PathLike[str] | None = None,
         capture_notes: dict[str, str] | None = None,
         transport: Transport | None = None,
@@ -56,6 +71,7 @@ class BaseDriver:
         if not 0.0 <= coalesce_s <= 0.05:
             raise DriverConfigError(f"coalesce_s must be in [0, 0.05], got {coalesce_s}")
         self.coalesce_s = coalesce_s
+        self._read_timeout_s = timeout_s
         self.port = port
         self.baud = baud
         self.stall_timeout_s = stall_timeout_s
@@ -67,6 +83,13 @@ class BaseDriver:
         self._transport: Transport = inner
         self._open = False
         self._last_byte_s = 0.0
+        self._scan_bytes: deque[int] = deque(maxlen=4)  # bytes per scan, recent scans
+        self._bytes_since_scan: int | None = None  # None until the first scan after open
+        self._carry_bytes = 0  # the size of the read that completed the last scan
+        self._byte_rates: deque[float] = deque(maxlen=4)  # bytes/s between recent scans
+        self._scan_done_s: float | None = None  # when the last scan was completed
+        self._scan_interval_s = 0.0  # between the last two completions
+        self._flowing = False  # bytes kept coming right after the last scan (not bursts)
         self._stats = DriverStats()
         self._info: dict[str, str] = {"model": self.model, "port": port}
 
@@ -88,6 +111,11 @@ class BaseDriver:
             raise
         self._open = True
         self._last_byte_s = time.monotonic()
+        self._scan_bytes.clear()  # the stream may differ after a reopen
+        self._byte_rates.clear()
+        self._bytes_since_scan = None
+        self._scan_done_s = None
+        self._flowing = False
 
     def close(self) -> None:
         """Stop the device (best effort) and close the transport; idempotent."""
@@ -104,7 +132,15 @@ class BaseDriver:
             self._transport.close()
 
     def read_scans(self) -> list[Scan]:
-        """Read what arrived (waiting ≤ the transport timeout) and return completed scans."""
+        """Read what arrived (waiting ≤ about the transport timeout) and return completed scans.
+
+        Returns as soon as a read completes a scan. To keep CPU low without adding latency,
+        bytes are decoded in batches while the next scan boundary is still far: the driver
+        learns how many bytes a scan takes (and how fast they come) and gathers, without
+        decoding, all but the last `1 / BOUNDARY_GUARD` of them; from there every read blocks
+        in the transport and is decoded at once, so the byte that completes a scan is seen
+        when it lands.
+        """
         if not self._open:
             raise DeviceError(f"{self.model} driver on {self.port} is not open")
         data = self._transport.read(READ_CHUNK)
@@ -118,9 +154,62 @@ class BaseDriver:
         if self.coalesce_s:
             time.sleep(self.coalesce_s)
             data += self._transport.read_available(READ_CHUNK)
+        if self._bytes_since_scan == 0 and self._scan_done_s is not None:
+            pause_s = now_s - self._scan_done_s  # first bytes after the last scan
+            self._flowing = pause_s < MAX_PAUSE_FRACTION * self._scan_interval_s
+        batch = self._batch_bytes()
+        if len(data) < batch:
+            data = self._gather(data, batch)
+            now_s = time.monotonic()
         self._last_byte_s = now_s
         self._stats.bytes_read += len(data)
-        return self._handle(data, time.time_ns())
+        scans = self._handle(data, time.time_ns())
+        if self._bytes_since_scan is not None:
+            self._bytes_since_scan += len(data)
+        if scans:
+            if self._bytes_since_scan is not None and self._scan_done_s is not None:
+                self._scan_bytes.append(self._bytes_since_scan // len(scans))
+                if now_s > self._scan_done_s:
+                    self._scan_interval_s = now_s - self._scan_done_s
+                    self._byte_rates.append(self._bytes_since_scan / self._scan_interval_s)
+            self._scan_done_s = now_s
+            self._bytes_since_scan = 0
+            # Where in this read the boundary lay is unknown: count all of it as the next
+            # scan's, which can only make the next batch end earlier, never past the boundary.
+            self._carry_bytes = len(data)
+        return scans
+
+    def _batch_bytes(self) -> int:
+        """How many bytes may be gathered before decoding without passing a scan boundary."""
+        if len(self._scan_bytes) < 2 or self._bytes_since_scan is None:
+            return 0  # the stream's scan size is not known yet: decode every read
+        per_scan = min(self._scan_bytes)  # the smallest: a boundary is never passed unseen
+        progress = self._bytes_since_scan + self._carry_bytes
+        batch = per_scan - per_scan // BOUNDARY_GUARD - progress
+        return batch if batch >= MIN_BATCH_BYTES else 0
+
+    def _gather(self, data: bytes, batch: int) -> bytes:
+        """Keep reading until `batch` bytes are in hand, the line goes quiet or ~1 timeout."""
+        parts = [data]
+        have = len(data)
+        deadline_s = time.monotonic() + self._read_timeout_s
+        # the fastest recent rate: a sleep never outlasts the batch
+        rate = max(self._byte_rates, default=0.0) if self._flowing else 0.0
+        while have < batch and (now_s := time.monotonic()) < deadline_s:
+            wait_s = (batch - have) / rate if rate > 0.0 else 0.0
+            if wait_s >= MIN_SLEEP_S:
+                time.sleep(min(wait_s, deadline_s - now_s))
+                more = self._transport.read_available(READ_CHUNK)
+                if more:
+                    parts.append(more)
+                    have += len(more)
+                    continue
+            more = self._transport.read(READ_CHUNK)
+            if not more:
+                break  # a pause in the stream: decode what came
+            parts.append(more)
+            have += len(more)
+        return b"".join(parts)
 
     @property
     def stats(self) -> DriverStats:

@@ -11,10 +11,11 @@ driver, and a Zenoh subscriber on loopback, then prints:
   * drops (scans replaced in the latest-only slot) and the pose error against the simulator's
     truth: the relative motion between the first and the last pose of the window.
 
-The fake is instrumented, not changed: it records when each revolution's final chunk left. The
-first chunk of each revolution is split so that its first node (the start flag that closes the
-previous revolution) leaves at its own time, as from a real sensor's continuous byte stream
-rather than after the fake's 16-node write batching.
+The fake is instrumented, not changed: it records when each revolution's final chunk is written
+(stamped just before the write, so a latency is never negative). The first chunk of each
+revolution is split so that its first node (the start flag that closes the previous revolution)
+leaves at its own time, as from a real sensor's continuous byte stream rather than after the
+fake's 16-node write batching.
 """
 
 from __future__ import annotations
@@ -58,6 +59,7 @@ class Result:
     final_error_m: float
     heading_error_deg: float
     estimator_ms_median: float
+    estimator_ms_p99: float
     pipeline_ms_median: float
     pipeline_ms_p99: float
 
@@ -109,10 +111,14 @@ def instrumented_fake(model: str, rate_hz: float, beams: int) -> Any:
             return chunks
 
         def send(self, data: bytes, *, lossless: bool = False) -> None:
+            # stamped just before the write: a reader on the other core may decode the bytes
+            # before a stamp taken after os.write returns, and a negative latency would make
+            # the pose-to-revolution matching below pick the wrong revolution
+            sent_ns = time.time_ns()
             super().send(data, lossless=lossless)
             mark = self._marks.pop(id(data), None)
             if mark is not None:
-                self.last_byte_ns[mark[1]] = time.time_ns()
+                self.last_byte_ns[mark[1]] = sent_ns
 
     return Instrumented(bench_simulator(model, rate_hz, beams), history=16)
 
@@ -316,15 +322,15 @@ def run_case(case: str, seconds: float, warmup: float) -> Result:
         heading_deg = math.degrees(abs(math.remainder(rel_truth.theta_rad - rel_est.theta_rad,
                                                       math.tau)))
     dropped = scans = 0
-    est_ms = pipe_ms = pipe_p99_ms = math.nan
+    est_ms = est_p99_ms = pipe_ms = pipe_p99_ms = math.nan
     if status0 is not None and status1 is not None:
         dropped = status1.counters.dropped - status0.counters.dropped
         scans = status1.counters.scans - status0.counters.scans
-        est_ms = status1.estimator_ms_median
+        est_ms, est_p99_ms = status1.estimator_ms_median, status1.estimator_ms_p99
         pipe_ms, pipe_p99_ms = status1.pipeline_ms_median, status1.pipeline_ms_p99
     return Result(case, len(window), latencies_ms, (cpu1 - cpu0) / (wall1 - wall0), rss_mb,
-                  hwm_mb, dropped, scans, path_m, final_m, heading_deg, est_ms, pipe_ms,
-                  pipe_p99_ms)
+                  hwm_mb, dropped, scans, path_m, final_m, heading_deg, est_ms, est_p99_ms,
+                  pipe_ms, pipe_p99_ms)
 
 
 def _percentile(values: list[float], q: float) -> float:
@@ -332,6 +338,11 @@ def _percentile(values: list[float], q: float) -> float:
         return math.nan
     ordered = sorted(values)
     return ordered[min(len(ordered) - 1, int(q * len(ordered)))]
+
+
+def _minus(a_ms: float, b_ms: float) -> float | None:
+    value = a_ms - b_ms
+    return round(value, 3) if math.isfinite(value) else None
 
 
 def print_result(r: Result, *, as_json: bool) -> None:
@@ -350,6 +361,13 @@ def print_result(r: Result, *, as_json: bool) -> None:
         "scans": r.scans,
         "dropped": r.dropped,
         "estimator_ms_median": r.estimator_ms_median,
+        "estimator_ms_p99": r.estimator_ms_p99,
+        # what the daemon's own path (driver, hand-over, messages, Zenoh) adds to the estimator
+        "latency_minus_estimator_ms": {
+            "median": _minus(statistics.median(r.latency_ms) if r.latency_ms else math.nan,
+                             r.estimator_ms_median),
+            "p99": _minus(_percentile(r.latency_ms, 0.99), r.estimator_ms_p99),
+        },
         "pipeline_ms": {"median": r.pipeline_ms_median, "p99": r.pipeline_ms_p99},
         "truth_path_m": round(r.path_m, 3),
         "final_error_m": round(r.final_error_m, 3),
@@ -369,6 +387,11 @@ def print_result(r: Result, *, as_json: bool) -> None:
           f"RSS {figures['rss_mb']} MB (peak {figures['peak_rss_mb']} MB)")
     print(f"  inside the daemon (scan handed over → pose sent): median {r.pipeline_ms_median} ms, "
           f"p99 {r.pipeline_ms_p99} ms; estimator alone: median {r.estimator_ms_median} ms")
+    outside = figures["latency_minus_estimator_ms"]
+    assert isinstance(outside, dict)
+    print(f"  the daemon's own path (latency minus estimator time): median − estimator median "
+          f"{outside['median']} ms, p99 − estimator p99 {outside['p99']} ms "
+          f"(estimator p99 {r.estimator_ms_p99} ms)")
     print(f"  scans {r.scans}, dropped by the latest-only slot {r.dropped}")
     print(f"  pose error vs truth over {figures['truth_path_m']} m of path: "
           f"{figures['final_error_m']} m ({figures['final_error_percent_of_path']} %), "

@@ -1,0 +1,129 @@
+"""`lidarloc eval`: the whole offline path, on a log the simulator writes and on a real excerpt."""
+
+from __future__ import annotations
+
+import itertools
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from drivers.sim.sensor import SensorModel
+from drivers.sim.simulator import Simulator
+from drivers.sim.trajectory import default_trajectory
+from drivers.sim.world import default_warehouse
+from estimator.types import Pose2
+
+# A SICK-like front laser, as in the classic CARMEN logs: 181 beams over 180°, 5 Hz.
+SICK = SensorModel(
+    name="sick",
+    n_beams=181,
+    fov_rad=math.pi,
+    first_angle_rad=-math.pi / 2,
+    rate_hz=5.0,
+    min_range_m=0.1,
+    max_range_m=30.0,
+    range_sigma_m=0.01,
+    dropout_prob=0.01,
+    range_resolution_m=0.01,
+)
+
+
+def write_sim_log(tmp_path: Path, n_scans: int) -> tuple[Path, Path]:
+    """A FLASER log of the simulated warehouse and relations between consecutive truth poses."""
+    sim = Simulator(default_warehouse(), default_trajectory(), SICK, seed=3)
+    log, rel = tmp_path / "sim.clf", tmp_path / "sim.relations"
+    truth: list[tuple[float, Pose2]] = []
+    with log.open("w") as f:
+        f.write("# simulated SICK log written by tests/daemon/test_eval.py\n")
+        for i in range(n_scans):
+            s = sim.scan(i)
+            ranges = [r if v else 81.83 for r, v in zip(s.ranges_m.tolist(), s.valid, strict=True)]
+            stamp = 1000.0 + s.start_s
+            odo = "0 0 0 0 0 0"  # the estimator never reads the log's odometry
+            f.write(f"FLASER {len(ranges)} {' '.join(f'{r:.2f}' for r in ranges)} {odo} ")
+            f.write(f"{stamp:.6f} sim {s.start_s:.6f}\n")
+            truth.append((stamp, s.truth))
+    with rel.open("w") as f:
+        for (t1, p1), (t2, p2) in itertools.pairwise(truth):
+            d = p1.between(p2)
+            f.write(f"{t1:.6f} {t2:.6f} {d.x_m:.6f} {d.y_m:.6f} 0 0 0 {d.theta_rad:.6f}\n")
+    return log, rel
+
+
+def run_eval(*args: str) -> dict[str, object]:
+    out = subprocess.run(
+        [sys.executable, "-m", "daemon", "eval", *args, "--json", "--quiet"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        check=True,
+    )
+    result: dict[str, object] = json.loads(out.stdout)
+    return result
+
+
+class TestEvalOnSimulatedLog:
+    def test_robust_mode_tracks_the_simulated_truth(self, tmp_path: Path) -> None:
+        """On a simulated SICK log, robust mode's local errors are a few mm and tenths of a degree,
+        and the JSON carries the contract's fields."""
+        log, rel = write_sim_log(tmp_path, 150)
+        out = tmp_path / "traj.txt"
+        r = run_eval(str(log), "--relations", str(rel), "--out", str(out))
+        assert r["scans"] == 150 and r["mode"] == "robust"
+        local = r["local"]
+        assert isinstance(local, dict) and local["n"] == 149
+        assert local["trans_m"]["mean"] < 0.02
+        assert local["rot_deg"]["mean"] < 0.3
+        assert set(r["time_ms"]) >= {"median", "p99"}  # type: ignore[arg-type]
+        assert len(out.read_text().splitlines()) == 151  # header + one line per scan
+
+    def test_paper_mode_runs_and_stays_finite(self, tmp_path: Path) -> None:
+        """Paper mode runs the same log to the end and scores finite numbers."""
+        log, rel = write_sim_log(tmp_path, 40)
+        r = run_eval(str(log), "--relations", str(rel), "--mode", "paper")
+        assert r["mode"] == "paper" and r["scans"] == 40
+        assert math.isfinite(r["all"]["trans_m"]["mean"])  # type: ignore[index]
+
+    def test_missing_file_is_a_clear_error(self, tmp_path: Path) -> None:
+        """A missing log exits non-zero with one line naming it, no traceback."""
+        rel = tmp_path / "r.relations"
+        rel.write_text("1 2 0 0 0 0 0 0\n")
+        proc = subprocess.run(
+            [
+                sys.executable,
+                "-m",
+                "daemon",
+                "eval",
+                str(tmp_path / "nope.clf"),
+                "--relations",
+                str(rel),
+            ],
+            capture_output=True,
+            text=True,
+            timeout=60,
+        )
+        assert proc.returncode == 1
+        assert "nope.clf" in proc.stderr and "Traceback" not in proc.stderr
+
+
+@pytest.mark.data
+class TestEvalOnRealLog:
+    def test_intel_excerpt_beats_wheel_odometry_rotation(self, carmen_dir: Path) -> None:
+        """On the first 1500 Intel scans, robust mode's local rotation error is below the log's
+        own wheel odometry (which the estimator never sees)."""
+        d = carmen_dir / "intel"
+        r = run_eval(
+            str(d / "intel.clf.gz"),
+            "--relations",
+            str(d / "intel.relations"),
+            "--max-scans",
+            "1500",
+        )
+        local, odo = r["local"], r["odometry"]["local"]  # type: ignore[index]
+        assert local["n"] > 50 and local["n"] == odo["n"]
+        assert local["rot_deg"]["mean"] < 0.6 * odo["rot_deg"]["mean"]
+        assert local["trans_m"]["mean"] < 0.03
