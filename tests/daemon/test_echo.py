@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -39,6 +40,19 @@ def test_echo_prints_decoded_msgpack_messages(tmp_path: Path) -> None:
         kinds = {line["message"]["kind"] for line in lines}
         assert kinds <= {"pose", "corners", "status"} and "pose" in kinds
         assert all(line["key"].startswith("robots/m1/lidarloc/") for line in lines)
+
+        # The `zenoh` tool reads the same wire through our msgpack decoder plugin.
+        cli = shutil.which("zenoh", path=str(Path(ROOT, ".venv", "bin"))) or shutil.which("zenoh")
+        if cli is not None:
+            got = subprocess.run(
+                ["timeout", "20", cli, "--config", str(ROOT / "deploy/zenoh/cli-client.json5"),
+                 "--cfg", f'connect/endpoints:["{endpoint}"]',
+                 "get", "-s", robot_keys("m1").pose, "--decoder", "msgpack", "--line", "{value}"],
+                capture_output=True, text=True, timeout=30,
+            )
+            assert got.returncode == 0, got.stderr
+            line = next(x for x in got.stdout.splitlines() if x.strip().startswith("{"))
+            assert json.loads(line)["kind"] == "pose"
     finally:
         assert daemon.stop() == 0
 
