@@ -79,10 +79,7 @@ def _serve(config: Config) -> int:
         with open_device_source(config) as device:
             daemon = Daemon(config, device, stop, _version())
             if os.environ.get("LIDARLOC_TEST_HOOKS") == "1":
-                # Reliability tests only (tests/reliability): SIGUSR1 hangs the worker thread,
-                # SIGUSR2 releases it, to show that the watchdog pings stop.
-                signal.signal(signal.SIGUSR1, lambda *_: daemon.worker.hang.set())
-                signal.signal(signal.SIGUSR2, lambda *_: daemon.worker.hang.clear())
+                _install_test_hooks(daemon)
             return daemon.serve()
     except ConfigError:
         raise

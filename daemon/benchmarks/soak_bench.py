@@ -56,6 +56,7 @@ class SoakResult:
     rss_samples: list[tuple[float, int, float]] = field(default_factory=list)  # (s, scans, MB)
     warmup_scans: int = 0
     before_subscribed: int = 0  # poses published before our subscription reached the daemon
+    estimator_ms_median: float = math.nan  # the daemon's own figure at the end of the run
 
     @property
     def lost_before_assembly(self) -> int:
@@ -103,6 +104,7 @@ class SoakResult:
                 "scans_assembled_per_s": round(self.scans_assembled / elapsed, 1),
                 "poses_published_per_s": round(self.poses_published / elapsed, 1),
                 "poses_received_per_s": round(self.poses_received / elapsed, 1),
+                "estimator_ms_median": self.estimator_ms_median,
             },
             "counts": {
                 "scans_assembled": self.scans_assembled,
@@ -291,7 +293,7 @@ def run_soak(n_scans: int, *, distinct: int = 200, warmup: float = 0.1,
         superseded=c.dropped, poses_published=c.poses, poses_received=poses_received,
         not_updated=c.not_updated, bad_payloads=bad, frames_bad=c.bad_checksum + c.resyncs,
         device_opens=c.device_opens, rss_samples=samples, warmup_scans=int(warmup * n_scans),
-        before_subscribed=max(first_seq, 0),
+        before_subscribed=max(first_seq, 0), estimator_ms_median=final.estimator_ms_median,
     )
 
 
@@ -336,7 +338,8 @@ def main(argv: list[str]) -> int:
     print(f"soak: {result.scans_sent} revolutions (RPLIDAR standard mode, 360 beams) through the "
           f"daemon in {figures['elapsed_s']} s")
     print(f"  throughput: {t['scans_assembled_per_s']} scans/s assembled, "
-          f"{t['poses_published_per_s']} poses/s published, {t['poses_received_per_s']} received")
+          f"{t['poses_published_per_s']} poses/s published, {t['poses_received_per_s']} received "
+          f"(estimator median {t['estimator_ms_median']} ms/scan)")
     print(f"  superseded (latest-only policy): {c['superseded_latest_only']}; "
           f"drops beyond the policy: {d['total']} (before assembly {d['lost_before_assembly']}, "
           f"in the daemon {d['lost_in_daemon']}, in transport {d['lost_in_transport']})")
