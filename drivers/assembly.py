@@ -6,11 +6,14 @@ angle wraps from above 340° to below 20°), drops the first, partial one, and b
 the laser frame (counter-clockwise: θ_laser = −θ_device).
 
 Stamps: these protocols carry no usable clock, so a scan is stamped with the host time at which
-its last sample was read (the read's time, minus the sweep time of the samples that came after
-it in the same read), minus the sweep time up to that sample. Per-beam offsets come from
-each beam's angle in the sweep and the revolution period (from the device: the LD06's speed
-field, the RPLIDAR's sample duration times the samples in the revolution; else measured from
-the spacing of completed revolutions).
+its last sample was read, minus the sweep time up to that sample. A read can hold several
+revolutions (a late read, a burst after a busy moment), so that time is the read's time minus
+the time of the samples that came after the revolution's last one in the same read: with the
+device's fixed sample period (RPLIDAR), their count times it; else the angle they swept at the
+revolution period. Drivers therefore push all the samples of one read in one call. Per-beam
+offsets come from each beam's angle in the sweep and the revolution period (from the device: the
+LD06's speed field, the RPLIDAR's sample duration times the samples in the revolution; else
+measured from the spacing of completed revolutions).
 """
 
 from __future__ import annotations
@@ -107,11 +110,14 @@ class SweepAssembler:
     ) -> list[Scan]:
         """Add samples read at host time `recv_ns`; return the revolutions they complete.
 
+        Push all the samples of one read together: each revolution is stamped from its place
+        among them (see the module docstring).
+
         Args:
             angle_deg: device angles, clockwise degrees.
             distance_mm: 0 where there was no return.
             intensity: quality or intensity per sample.
-            recv_ns: host time (Unix ns) at which these bytes were read.
+            recv_ns: host time (Unix ns) at which these bytes were read (the last sample's).
             start: new-revolution flags ("flag" boundary only).
             period_s: the device's own revolution period, if it reports one.
         """
@@ -144,14 +150,17 @@ class SweepAssembler:
                 self._pending_n += end - begin
             if cut is None:
                 break
-            # the samples after the cut arrived after this revolution's last one
-            last_deg = float(angle_deg[cut - 1]) if cut > 0 else prev_last_deg
-            after_deg = (
-                0.0 if math.isnan(last_deg) else float(np.mod(angle_deg[-1] - last_deg, 360.0))
-            )
-            after_deg += 360.0 * (len(cut_list) - 1 - k)  # whole revolutions read after this one
-            period_s = self._period_for(self._pending_n)
-            scan = self._complete(recv_ns - round(after_deg / 360.0 * period_s * 1e9))
+            # the samples from the cut on were read after this revolution's last one
+            if not self._device_clock and self.sample_period_s:
+                after_s = (n - cut) * self.sample_period_s
+            else:
+                last_deg = float(angle_deg[cut - 1]) if cut > 0 else prev_last_deg
+                after_deg = (
+                    0.0 if math.isnan(last_deg) else float(np.mod(angle_deg[-1] - last_deg, 360.0))
+                )
+                after_deg += 360.0 * (len(cut_list) - 1 - k)  # whole revolutions read after it
+                after_s = after_deg / 360.0 * self._period_s
+            scan = self._complete(recv_ns - round(after_s * 1e9))
             if scan is not None:
                 out.append(scan)
             self._have_start = True

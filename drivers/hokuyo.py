@@ -10,6 +10,7 @@ Byte facts: /work/shared/notes/protocols.md §4 (SCIP 2.0 specification, urg_c, 
 
 from __future__ import annotations
 
+import functools
 import re
 from dataclasses import dataclass, field
 
@@ -24,6 +25,7 @@ SCAN_COMMANDS = ("MD", "MS", "GD", "GS")
 
 U8Array = npt.NDArray[np.uint8]
 IntArray = npt.NDArray[np.int64]
+BoolArray = npt.NDArray[np.bool_]
 
 # The echo of every command we know; the decoder uses it to find a reply start after garbage.
 _ECHO = re.compile(
@@ -145,7 +147,8 @@ class ScipReply:
 class ScipScan:
     """One scan: the ranges of steps start_step..end_step in clusters, as the device sent them.
 
-    `ranges_mm` values below DMIN are error codes (0 = no echo / too far, …), not distances.
+    `ranges_mm` values below DMIN are error codes (0 = no echo / too far, …), not distances;
+    values lost to a bad data line are 0 and False in `good`.
     """
 
     echo: str
@@ -156,6 +159,8 @@ class ScipScan:
     cluster: int
     remaining: int  # MD/MS: scans still to come (0 with count 0 = unlimited); GD/GS: 0
     ranges_mm: IntArray
+    good: BoolArray  # False where a value's characters lay (even partly) on a bad data line
+    bad_lines: int = 0  # data lines that failed their checksum (or could not be placed)
 
     @property
     def command(self) -> str:
@@ -176,10 +181,20 @@ class ScipDecoder:
 
     Replies are cut at empty lines. Inside a block, the reply starts at the first line that ends
     with a known command echo and is followed by a well-formed status line, so garbage glued
-    before a reply costs nothing but the garbage. A reply with any bad line checksum is dropped.
+    before a reply costs nothing but the garbage. A scan (~3.4 kB for 1081 beams) keeps what its
+    good data lines carry: the values with a character on a bad line are marked lost, each bad
+    line counts in `stats.bad_checksum`. A scan is dropped when its echo, status or timestamp is
+    broken, or when fewer than `min_good_fraction` of its values survive. Info replies (VV, PP,
+    II) are small and all-or-nothing.
+
+    Args:
+        min_good_fraction: the share of a scan's values that must survive for it to be kept.
     """
 
-    def __init__(self) -> None:
+    def __init__(self, min_good_fraction: float = 0.25) -> None:
+        if not 0.0 <= min_good_fraction <= 1.0:
+            raise ValueError(f"min_good_fraction must be in [0, 1], got {min_good_fraction}")
+        self.min_good_fraction = min_good_fraction
         self.stats = FrameStats()
         self._buf = bytearray()
 
@@ -259,33 +274,27 @@ class ScipDecoder:
             self.stats.rejected += 1
             return None
         width = 2 if echo[1] == "S" else 3
-        # vectorised per-line checksums over the data part (timestamp line included)
-        text = b"\n".join(body) + b"\n"
-        arr = np.frombuffer(text, np.uint8)
-        lf = np.flatnonzero(arr == 0x0A)
-        starts = np.concatenate([[0], lf[:-1] + 1])
-        lengths = lf - starts
-        if bool((lengths < 2).any()) or bool((lengths > LINE_CHARS + 1).any()):
-            self.stats.rejected += 1
-            return None
-        sums = np.add.reduceat(arr.astype(np.int64), starts)  # each line incl. its LF…
-        sums -= 0x0A + arr[lf - 1]  # …minus the LF and the checksum char
-        if not bool((((sums & 0x3F) + 0x30) == arr[lf - 1]).all()):
-            self.stats.bad_checksum += 1
-            return None
-        keep = np.ones(arr.shape[0], bool)
-        keep[lf] = False
-        keep[lf - 1] = False
-        payload = arr[keep]
-        if lengths[0] != 5:  # the 4-char timestamp line
-            self.stats.rejected += 1
-            return None
-        values = payload[4:]
         cluster_n = max(cluster, 1)
         expected = -(-(end_step - start_step + 1) // cluster_n)
-        if values.shape[0] != expected * width:
+        if expected <= 0:
             self.stats.rejected += 1
             return None
+        decoded = _decode_lines(b"\n".join(body) + b"\n", expected * width)
+        if decoded is None:
+            self.stats.rejected += 1
+            return None
+        payload, char_ok, bad_lines = decoded
+        ranges_mm = decode_values(payload[4:], width)
+        if char_ok is None:  # undamaged
+            good = np.ones(expected, bool)
+        else:
+            self.stats.bad_checksum += bad_lines
+            if not bool(char_ok[:4].all()):
+                return None  # without its time a scan cannot be placed: it is lost whole
+            good = np.asarray(char_ok[4:].reshape(-1, width).all(axis=1))
+            if int(good.sum()) < self.min_good_fraction * expected:
+                return None
+            ranges_mm[~good] = 0  # SCIP's "no echo": safe for a reader that ignores `good`
         self.stats.frames += 1
         return ScipScan(
             echo=echo,
@@ -295,8 +304,87 @@ class ScipDecoder:
             end_step=end_step,
             cluster=cluster_n,
             remaining=remaining,
-            ranges_mm=decode_values(values, width),
+            ranges_mm=ranges_mm,
+            good=good,
+            bad_lines=bad_lines,
         )
+
+
+def _lines_ok(text: U8Array, starts: IntArray, ends: IntArray) -> BoolArray:
+    """Per line of `text` (from `starts` to its LF at `ends`): checksum and characters good."""
+    sums = np.add.reduceat(text, starts, dtype=np.int64) - 0x0A - text[ends - 1]
+    # A flipped bit 6 or 7 keeps the 6-bit sum, but leaves 0x30..0x6F: count such characters
+    # (uint8 wrap-around puts everything outside above 0x3F; each line's LF is one of them).
+    outside = np.add.reduceat((text - np.uint8(0x30)) > 0x3F, starts, dtype=np.int64) - 1
+    ok: BoolArray = (
+        (ends - starts >= 2) & (((sums & 0x3F) + 0x30) == text[ends - 1]) & (outside == 0)
+    )
+    return ok
+
+
+@functools.lru_cache(maxsize=16)
+def _layout(n_chars: int) -> tuple[IntArray, IntArray]:
+    """(line lengths without LF, payload offset of each line) of a scan's body: the 4-char
+    timestamp line, then `n_chars` characters in lines of 64, each + its checksum."""
+    n_full, rest = divmod(n_chars, LINE_CHARS)
+    lengths = np.full(1 + n_full + (1 if rest else 0), LINE_CHARS + 1, np.int64)
+    lengths[0] = 5
+    if rest:
+        lengths[-1] = rest + 1
+    offsets = np.cumsum(lengths - 1) - (lengths - 1)
+    lengths.flags.writeable = offsets.flags.writeable = False
+    return lengths, offsets
+
+
+def _decode_lines(body: bytes, n_chars: int) -> tuple[U8Array, BoolArray | None, int] | None:
+    """The timestamp and `n_chars` data characters of a scan's `body` (its lines, each + LF).
+
+    Returns (payload, char_ok, bad_lines): the 4 timestamp characters then the data; those of
+    lines that failed their checksum (or could not be placed) are 0x30 in `payload` and False
+    in `char_ok` (None when all are good); `bad_lines` counts the expected lines lost. None
+    when the lines cannot be this reply: their total length is off by more than one byte (the
+    echo, which has no checksum, was garbled; the reply was cut short by a forged empty line
+    or ran into the next one).
+
+    A line's place in the reply follows from its position: every data line holds 64 characters
+    + checksum but the last. Substituted bytes keep every line in place; a byte inserted or
+    dropped, or an LF created or destroyed, misplaces the line it is in, so lines are matched
+    against the expected layout from the start and from the end; what neither places is lost.
+    """
+    exp_len, exp_off = _layout(n_chars)
+    if abs(len(body) - int(exp_len.sum()) - exp_len.shape[0]) > 1:
+        return None
+    text = np.frombuffer(body, np.uint8)
+    ends = np.flatnonzero(text == 0x0A)
+    starts = np.empty_like(ends)
+    starts[0] = 0
+    starts[1:] = ends[:-1] + 1
+    line_ok = _lines_ok(text, starts, ends)
+    obs_len = ends - starts
+    n_obs, n_exp = obs_len.shape[0], exp_len.shape[0]
+    if n_obs == n_exp and np.array_equal(obs_len, exp_len) and bool(line_ok.all()):
+        keep = np.ones(text.shape[0], bool)  # the usual case: an undamaged reply
+        keep[ends] = False
+        keep[ends - 1] = False
+        return text[keep], None, 0
+    m = min(n_obs, n_exp)
+    same = obs_len[:m] == exp_len[:m]
+    n_front = m if bool(same.all()) else int(np.argmin(same))
+    same_b = obs_len[::-1][: m - n_front] == exp_len[::-1][: m - n_front]
+    n_back = m - n_front if bool(same_b.all()) else int(np.argmin(same_b))
+    obs_idx = np.concatenate([np.arange(n_front), np.arange(n_obs - n_back, n_obs)])
+    exp_idx = np.concatenate([np.arange(n_front), np.arange(n_exp - n_back, n_exp)])
+    ok = line_ok[obs_idx]
+    obs_idx, exp_idx = obs_idx[ok], exp_idx[ok]
+    content = exp_len[exp_idx] - 1
+    within = np.arange(int(content.sum())) - np.repeat(np.cumsum(content) - content, content)
+    src = np.repeat(starts[obs_idx], content) + within
+    dst = np.repeat(exp_off[exp_idx], content) + within
+    payload = np.full(4 + n_chars, 0x30, np.uint8)
+    char_ok = np.zeros(4 + n_chars, bool)
+    payload[dst] = text[src]
+    char_ok[dst] = True
+    return payload, char_ok, n_exp - int(exp_idx.shape[0])
 
 
 # ---------------------------------------------------------------- device-side command parsing

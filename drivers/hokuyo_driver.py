@@ -10,11 +10,21 @@ import numpy as np
 from drivers.assembly import valid_mask
 from drivers.base import BaseDriver
 from drivers.errors import DeviceError, DriverConfigError
-from drivers.hokuyo import ScipDecoder, ScipReply, ScipScan, encode_command, encode_scan_command
+from drivers.hokuyo import (
+    TIMESTAMP_WRAP_MS,
+    ScipDecoder,
+    ScipReply,
+    ScipScan,
+    encode_command,
+    encode_scan_command,
+    scan_params,
+)
 from drivers.stats import FrameStats
 from estimator.scan import Scan
 
 _REQUIRED_PP = ("DMIN", "DMAX", "ARES", "AMIN", "AMAX", "AFRT", "SCAN")
+# replies read together further apart than this by the device clock: the clock is not trusted
+MAX_GAP_PERIODS = 8
 
 
 class HokuyoDriver(BaseDriver):
@@ -25,6 +35,8 @@ class HokuyoDriver(BaseDriver):
         cluster: steps grouped per reported range (1 = full resolution).
         start_step, end_step: the step range to scan; default AMIN..AMAX from PP.
         max_range_m: cap below the sensor's DMAX (default: DMAX).
+        min_good_fraction: a scan whose data lines partly fail their checksum is kept, its lost
+            beams invalid, while at least this share of its beams survives.
         **base: `BaseDriver` options.
     """
 
@@ -39,21 +51,25 @@ class HokuyoDriver(BaseDriver):
         start_step: int | None = None,
         end_step: int | None = None,
         max_range_m: float | None = None,
+        min_good_fraction: float = 0.25,
         **base: Any,
     ) -> None:
         if not 1 <= cluster <= 99:
             raise DriverConfigError(f"cluster must be 1..99, got {cluster}")
+        if not 0.0 <= min_good_fraction <= 1.0:
+            raise DriverConfigError(f"min_good_fraction must be in [0, 1], got {min_good_fraction}")
         super().__init__(port, baud, **base)
         self.cluster = cluster
         self.start_step = start_step
         self.end_step = end_step
         self.max_range_cap_m = max_range_m
-        self._decoder = ScipDecoder()
+        self._decoder = ScipDecoder(min_good_fraction)
         self._pending: list[Any] = []
         self._params: dict[str, int] = {}
         self._step_s = 0.0
         self._seq = 0
         self._last_stamp_ns = 0
+        self._md_echo = ""
 
     def _command(self, line: str, name: str, timeout_s: float | None = None) -> ScipReply:
         self._transport.write(encode_command(line))
@@ -94,6 +110,7 @@ class HokuyoDriver(BaseDriver):
                 f"hokuyo steps {start}..{end} outside the sensor's "
                 f"{params['AMIN']}..{params['AMAX']}"
             )
+        self._md_echo = scan_params("MD", start, end, self.cluster, 0, 0)
         self._transport.write(encode_scan_command("MD", start, end, self.cluster, 0, 0))
         ack, rest = self._await(
             lambda data: list(self._decoder.feed(data)),
@@ -111,14 +128,29 @@ class HokuyoDriver(BaseDriver):
         frames = self._pending + list(self._decoder.feed(data))
         self._pending = []
         replies = [f for f in frames if isinstance(f, ScipScan) and f.status == "99"]
-        # replies read together arrived one scan period apart, the last one just now
-        period_ns = round(60e9 / self._params["SCAN"]) if self._params else 0
-        scans = [
-            self._to_scan(f, recv_ns - (len(replies) - 1 - i) * period_ns)
-            for i, f in enumerate(replies)
-        ]
+        # The echo has no checksum: a garbled digit that keeps the value count would shift
+        # every angle. MD scans echo our command, but with the remaining count (its last 2 of
+        # 15 characters).
+        echo_ok = [f for f in replies if f.echo[:13] == self._md_echo[:13]]
+        self._decoder.stats.rejected += len(replies) - len(echo_ok)
+        replies = echo_ok
+        # The last reply read ended just now; each earlier one ended as much earlier as the
+        # device's clock says (a lost reply between two leaves a gap of two periods).
+        done_ns = [recv_ns] * len(replies)
+        for i in range(len(replies) - 2, -1, -1):
+            done_ns[i] = done_ns[i + 1] - self._reply_gap_ns(replies[i], replies[i + 1])
+        scans = [self._to_scan(f, t) for f, t in zip(replies, done_ns, strict=True)]
         self._stats.scans = self._seq
         return scans
+
+    def _reply_gap_ns(self, earlier: ScipScan, later: ScipScan) -> int:
+        """The time between two scans' replies: their device timestamps' difference when it is
+        plausible (a garbled or restarted clock is not), else one scan period."""
+        period_ns = round(60e9 / self._params["SCAN"])
+        gap_ns = ((later.timestamp_ms - earlier.timestamp_ms) % TIMESTAMP_WRAP_MS) * 1_000_000
+        if period_ns // 2 <= gap_ns <= MAX_GAP_PERIODS * period_ns:
+            return gap_ns
+        return period_ns
 
     def _to_scan(self, frame: ScipScan, recv_ns: int) -> Scan:
         p = self._params
@@ -130,8 +162,9 @@ class HokuyoDriver(BaseDriver):
         max_m = p["DMAX"] / 1000.0
         if self.max_range_cap_m is not None:
             max_m = min(max_m, self.max_range_cap_m)
-        # values below DMIN are error codes (no echo, low intensity, …), not distances
-        valid = valid_mask(ranges_m, p["DMIN"] / 1000.0, max_m)
+        # values below DMIN are error codes (no echo, low intensity, …), not distances; values on
+        # a data line that failed its checksum are lost, not measured
+        valid = valid_mask(ranges_m, p["DMIN"] / 1000.0, max_m) & frame.good
         offsets = (steps - steps[0]) * self._step_s
         self._seq += 1
         # read jitter must not make stamps go backwards: the estimator needs them increasing
@@ -145,7 +178,10 @@ class HokuyoDriver(BaseDriver):
             time_offsets_s=offsets,
             max_range_m=max_m,
             seq=self._seq,
-            meta={"device_timestamp_ms": frame.timestamp_ms},
+            meta={
+                "device_timestamp_ms": frame.timestamp_ms,
+                "beams_lost": int(n - int(frame.good.sum())),
+            },
         )
 
     def _decoder_stats(self) -> FrameStats:

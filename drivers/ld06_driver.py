@@ -75,12 +75,13 @@ class Ld06Driver(BaseDriver):
         batches = self._pending + self._decoder.feed(data)
         self._pending = []
         scans: list[Scan] = []
-        for pts in batches:
-            speed = float(np.median(pts.speed_deg_s))
-            scans += self._assembler.push(
-                pts.angle_deg,
-                pts.distance_mm,
-                pts.intensity,
+        if batches:
+            # one push for the whole read: each revolution is stamped by the samples after it
+            speed = float(np.median(np.concatenate([p.speed_deg_s for p in batches])))
+            scans = self._assembler.push(
+                np.concatenate([p.angle_deg for p in batches]),
+                np.concatenate([p.distance_mm for p in batches]),
+                np.concatenate([p.intensity for p in batches]),
                 recv_ns,
                 period_s=360.0 / speed if speed > 0 else None,
             )

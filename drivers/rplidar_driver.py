@@ -169,16 +169,17 @@ class RplidarDriver(BaseDriver):
     def _handle(self, data: bytes, recv_ns: int) -> list[Scan]:
         frames: list[Any] = self._pending + list(self._decoder.feed(data))
         self._pending = []
+        batches = [f for f in frames if isinstance(f, Measurements) and len(f)]
         scans: list[Scan] = []
-        for frame in frames:
-            if isinstance(frame, Measurements) and len(frame):
-                scans += self._assembler.push(
-                    frame.angle_deg,
-                    frame.distance_mm,
-                    frame.quality.astype(np.float64),
-                    recv_ns,
-                    start=frame.start,
-                )
+        if batches:
+            # one push for the whole read: each revolution is stamped by the samples after it
+            scans = self._assembler.push(
+                np.concatenate([b.angle_deg for b in batches]),
+                np.concatenate([b.distance_mm for b in batches]),
+                np.concatenate([b.quality for b in batches]).astype(np.float64),
+                recv_ns,
+                start=np.concatenate([b.start for b in batches]),
+            )
         self._stats.scans = self._assembler.scans
         self._stats.scans_dropped = self._assembler.dropped
         return scans

@@ -9,6 +9,7 @@ nearest one; no tree, one `searchsorted`.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -91,28 +92,42 @@ def consistent_pairs(src: FloatArray, dst: FloatArray, inlier_m: float) -> np.nd
 # normal (1, 0) with ρ = x, and a second one, normal (0, 1) with ρ₂ = y and weight W2 = 1.
 # An isolated point (a wall at grazing incidence, far away, beams metres apart) has no reliable
 # counterpart in another scan and weighs nothing (W = 0): it would drag a corridor along.
-COL_NX, COL_NY, COL_RHO, COL_RHO2, COL_W2, COL_W, COL_X, COL_Y = range(8)
+# Rows COL_J and COL_R are zero here: the registration fills them in the gathered block with
+# each query point's rotation Jacobian and residual, so that the block's first four rows are
+# (∂r/∂tx, ∂r/∂ty, ∂r/∂θ, r) and one matrix product gives H, g and Σwr² together.
+COL_NX, COL_NY, COL_J, COL_R, COL_RHO, COL_RHO2, COL_W2, COL_W = range(8)
 N_COLS = 8
+# Position of the sentinel (no reference at a bearing): farther than any gate.
+_FAR_M = 1e9
 
 
 @dataclass(frozen=True, slots=True, eq=False)
 class LineIndex:
     """A reference scan's points binned by bearing, for projective association.
 
+    Everything a registration iteration needs is precomputed here once per keyframe, so that
+    an iteration costs a few whole-array numpy calls whatever the scene.
+
     Attributes:
         bin_width_rad: width of a bearing bin (half the beam spacing).
-        nearest: (n_bins,) the reference point nearest in bearing to each bin's centre, or the
-            sentinel m where the nearest is more than two beam spacings away (a gap).
+        candidates: (n_bins + 1, 3) per bin, the reference point nearest in bearing to the
+            bin's centre (middle column) and its two neighbours in bearing (wrapping round),
+            or the sentinel m three times where the nearest is more than two beam spacings
+            away (a gap). The extra last bin repeats the first (a bearing of exactly +π).
+        nearest: (n_bins + 1,) the middle column, contiguous.
+        xy: (m + 1,) complex positions x + iy of the reference points, sorted by bearing; the
+            sentinel m is far away.
         table: (8, m + 1): per reference point, sorted by bearing, its constraint (rows
             `COL_*`, so that one `take` gathers each as a contiguous array): the normal
             (nx, ny) and ρ of its line, the second residual's ρ₂ and weight W2 (zero on a
-            line), the point's weight W and its position; the last column is a sentinel of
-            weight 0.
+            line), the point's weight W; the last column is the sentinel, of weight 0.
         lines: the reference's lines.
     """
 
     bin_width_rad: float
+    candidates: IntArray
     nearest: IntArray
+    xy: np.ndarray
     table: FloatArray
     lines: Lines
 
@@ -129,74 +144,72 @@ class LineIndex:
         """
         n = xy.shape[0]
         x, y = xy[:, 0], xy[:, 1]
-        table = np.zeros((n, N_COLS))
+        table = np.zeros((N_COLS, n + 1))
         gap = np.hypot(np.diff(x), np.diff(y))
         near = np.minimum(np.append(gap, np.inf), np.insert(gap, 0, np.inf))
-        table[:, COL_W] = near < max_gap_m + 2.5 * spacing_rad * np.hypot(x, y)
-        table[:, COL_X] = x
-        table[:, COL_Y] = y
+        table[COL_W, :n] = near < max_gap_m + 2.5 * spacing_rad * np.hypot(x, y)
         # Points on no line: two axis-aligned constraints through the point itself.
-        table[:, COL_NX] = 1.0
-        table[:, COL_RHO] = x
-        table[:, COL_RHO2] = y
-        table[:, COL_W2] = 1.0
+        table[COL_NX, :n] = 1.0
+        table[COL_RHO, :n] = x
+        table[COL_RHO2, :n] = y
+        table[COL_W2, :n] = 1.0
         if len(lines):
             length = lines.stop - lines.start
             line = np.repeat(np.arange(len(lines)), length)
             offsets = np.cumsum(length) - length
             idx = np.arange(int(length.sum())) - np.repeat(offsets - lines.start, length)
-            table[idx, COL_NX] = np.cos(lines.alpha_rad)[line]
-            table[idx, COL_NY] = np.sin(lines.alpha_rad)[line]
-            table[idx, COL_RHO] = lines.rho_m[line]
-            table[idx, COL_RHO2] = 0.0
-            table[idx, COL_W2] = 0.0
-            table[idx, COL_W] = 1.0
+            table[COL_NX, idx] = np.cos(lines.alpha_rad)[line]
+            table[COL_NY, idx] = np.sin(lines.alpha_rad)[line]
+            table[COL_RHO, idx] = lines.rho_m[line]
+            table[COL_RHO2, idx] = 0.0
+            table[COL_W2, idx] = 0.0
+            table[COL_W, idx] = 1.0
         bearing = np.arctan2(y, x)
         order = np.argsort(bearing)
-        bearing, table = bearing[order], table[order]
-        # Column n is a sentinel for bearings with no reference point: weight 0, far away.
-        table = np.vstack((table, np.zeros(N_COLS)))
-        table[n, COL_X] = table[n, COL_Y] = 1e9
-        table = np.ascontiguousarray(table.T)
+        bearing = bearing[order]
+        table[:, :n] = table[:, order]
+        pos = np.full(n + 1, _FAR_M, dtype=np.complex128)
+        pos[:n] = x[order] + 1j * y[order]
         if n < 2:
-            return LineIndex(1.0, np.full(8, n, np.intp), table, lines)
+            none = np.full(9, n, np.intp)
+            return LineIndex(1.0, np.full((9, 3), n, np.intp), none, pos, table, lines)
         spacing = max(spacing_rad, 1e-4)
         width = 0.5 * spacing
         n_bins = int(np.ceil(2.0 * np.pi / width))
-        centres = -np.pi + (np.arange(n_bins) + 0.5) * width
+        centres = -np.pi + (np.arange(n_bins + 1) % n_bins + 0.5) * width
         # Bearings padded by one turn either side so that the ±π cut needs no special case.
         padded = np.concatenate((bearing - 2.0 * np.pi, bearing, bearing + 2.0 * np.pi))
         k = np.searchsorted(padded, centres)
         d_lo, d_hi = centres - padded[k - 1], padded[k] - centres
         nearest = np.where(d_lo <= d_hi, k - 1, k) % n
-        nearest[np.minimum(d_lo, d_hi) > 2.0 * spacing] = n
-        return LineIndex(width, nearest, table, lines)
+        candidates = np.stack(((nearest - 1) % n, nearest, (nearest + 1) % n), axis=1)
+        candidates[np.minimum(d_lo, d_hi) > 2.0 * spacing] = n
+        return LineIndex(
+            width, candidates, np.ascontiguousarray(candidates[:, 1]), pos, table, lines
+        )
 
-    def lookup(self, x_m: FloatArray, y_m: FloatArray, *, nearest_of_three: bool) -> FloatArray:
+    def lookup(self, xy: np.ndarray, *, nearest_of_three: bool) -> FloatArray:
         """The reference constraint seen at each point's bearing (reference frame).
 
         Args:
-            x_m, y_m: the points, reference frame.
+            xy: (n,) complex points x + iy, reference frame.
             nearest_of_three: take the nearest in space of the point at the bearing and its two
                 neighbours (finer, for the last iterations), not just the one at the bearing.
 
         Returns:
-            (8, n) columns of `table`; a point with no reference at its bearing gets the
-            sentinel column, of weight 0.
+            (8, n) a fresh copy of the columns of `table` (rows `COL_*`); a point with no
+            reference at its bearing gets the sentinel, of weight 0.
         """
-        b = np.arctan2(y_m, x_m)
-        bins = ((b + np.pi) * (1.0 / self.bin_width_rad)).astype(np.intp) % self.nearest.shape[0]
-        best = self.nearest[bins]
+        # Bins from 0 to n_bins inclusive (+π lands in the extra bin): no modulo needed.
+        # `take` rather than fancy indexing: several times faster on arrays of this size.
+        bins = ((np.angle(xy) + np.pi) * (1.0 / self.bin_width_rad)).astype(np.intp)
         if nearest_of_three:
-            m = self.table.shape[1] - 1  # real points; column m is the sentinel
-            xs, ys = self.table[COL_X], self.table[COL_Y]
-            ref = best
-            best_d2 = (xs[ref] - x_m) ** 2 + (ys[ref] - y_m) ** 2
-            for k in (ref - 1, (ref + 1) % m):
-                d2 = (xs[k] - x_m) ** 2 + (ys[k] - y_m) ** 2
-                closer = d2 < best_d2
-                best = np.where(closer, k, best)
-                best_d2 = np.minimum(d2, best_d2)
+            cand = self.candidates.take(bins, axis=0)
+            dz = self.xy.take(cand) - xy[:, None]
+            dist2 = (dz * dz.conj()).real  # cheaper than abs (no hypot)
+            best = cand.ravel().take(dist2.argmin(axis=1) + np.arange(0, 3 * xy.shape[0], 3))
+        else:
+            best = self.nearest.take(bins)
         return np.asarray(self.table.take(best, axis=1))
 
     def __len__(self) -> int:
@@ -228,13 +241,25 @@ def rotation_from_lines(
     d, w = d[near], w.ravel()[near]
     if d.size == 0:
         return theta_pred_rad
-    grid = np.arange(-window_rad, window_rad + 1e-9, 0.5 * sigma_rad)
-    score = np.exp(-0.5 * ((grid[:, None] - d[None, :]) / sigma_rad) ** 2) @ w
+    # The kernel density on a grid of σ/2 steps, as a histogram (votes split linearly between
+    # their two grid nodes, which keeps their mean) convolved with the sampled Gaussian: a few
+    # small-array calls instead of an exp per (grid node, vote).
+    step = 0.5 * sigma_rad
+    n_half = round(window_rad / step)
+    pad = math.ceil(3.0 * sigma_rad / step)
+    pos = d * (1.0 / step) + (n_half + pad)
+    i0 = pos.astype(np.intp)  # pos > 0 by the window test above
+    frac = pos - i0
+    size = 2 * (n_half + pad) + 2
+    hist = np.bincount(i0, w * (1.0 - frac), size) + np.bincount(i0 + 1, w * frac, size)
+    kernel = np.exp(-0.5 * (np.arange(-pad, pad + 1) * (step / sigma_rad)) ** 2)
+    score = np.convolve(hist, kernel, "same")[pad : pad + 2 * n_half + 1]
     k = int(np.argmax(score))
+    offset = (k - n_half) * step
     # Parabolic refinement of the peak between its neighbours.
-    if 0 < k < grid.size - 1:
+    if 0 < k < score.size - 1:
         s0, s1, s2 = float(score[k - 1]), float(score[k]), float(score[k + 1])
         den = s0 - 2.0 * s1 + s2
         off = 0.5 * (s0 - s2) / den if den < 0.0 else 0.0
-        return theta_pred_rad + float(grid[k]) + off * 0.5 * sigma_rad
-    return theta_pred_rad + float(grid[k])
+        return theta_pred_rad + offset + off * step
+    return theta_pred_rad + offset

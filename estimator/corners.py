@@ -78,29 +78,42 @@ def find_corners(
     if first.size == 0:
         return Corners.empty()
     a1, a2 = lines.alpha_rad[first], lines.alpha_rad[second]
-    r1, r2 = lines.rho_m[first], lines.rho_m[second]
-    angle = np.arccos(np.minimum(np.abs(np.cos(a1 - a2)), 1.0))
-    if not (angle >= min_angle_rad).any():
+    c1, s1, c2, s2 = np.cos(a1), np.sin(a1), np.cos(a2), np.sin(a2)
+    # |sin| of the angle between the normals is the determinant of the 2×2 system.
+    det = c1 * s2 - s1 * c2
+    angle = np.arcsin(np.minimum(np.abs(det), 1.0))
+    ok = angle >= min_angle_rad
+    if not ok.any():
         return Corners.empty()
-    xy = intersect(a1, r1, a2, r2)
-    with np.errstate(invalid="ignore"):
-        gap1 = np.hypot(*(xy - lines.last_xy[first]).T)
-        gap2 = np.hypot(*(xy - lines.first_xy[second]).T)
-        ok = (angle >= min_angle_rad) & (gap1 <= max_gap_m) & (gap2 <= max_gap_m)
+    r1, r2 = lines.rho_m[first], lines.rho_m[second]
+    inv_det = 1.0 / np.where(ok, det, 1.0)  # near-parallel pairs are already rejected
+    x = (r1 * s2 - r2 * s1) * inv_det
+    y = (c1 * r2 - c2 * r1) * inv_det
+    last, nxt = lines.last_xy[first], lines.first_xy[second]
+    ok &= np.hypot(x - last[:, 0], y - last[:, 1]) <= max_gap_m
+    ok &= np.hypot(x - nxt[:, 0], y - nxt[:, 1]) <= max_gap_m
     idx = np.flatnonzero(ok)
     if idx.size == 0:
         return Corners.empty()
-    xy = xy[idx]
+    x, y, inv_det = x[idx], y[idx], inv_det[idx]
+    c1, s1, c2, s2 = c1[idx], s1[idx], c2[idx], s2[idx]
+    xy = np.column_stack((x, y))
     a = np.column_stack((a1[idx], a2[idx]))
     # p = A⁻¹ρ with rows n_i; δp = A⁻¹ [δρ_i − (d_i·p) δα_i], d_i = (−sin α_i, cos α_i).
-    rows = np.stack((np.cos(a), np.sin(a)), axis=-1)  # (m, 2 lines, 2)
-    a_inv = np.linalg.inv(rows)
-    d_dot_p = -np.sin(a) * xy[:, None, 0] + np.cos(a) * xy[:, None, 1]  # (m, 2)
+    # A⁻¹ = [[s2, −s1], [−c2, c1]] / det: column j maps line j's perturbation to the corner.
     cov = np.zeros((idx.size, 2, 2))
-    for j, line_idx in enumerate((first[idx], second[idx])):
-        g = np.stack((-d_dot_p[:, j], np.ones(idx.size)), axis=-1)  # ∂(ρ − d·p α)/∂(α, ρ)
-        var = np.einsum("mi,mij,mj->m", g, lines.cov[line_idx], g)
-        col = a_inv[:, :, j]
-        cov += var[:, None, None] * col[:, :, None] * col[:, None, :]
-    cov += sigma_floor_m**2 * np.eye(2)
-    return Corners(xy, cov, angle[idx], a)
+    for col_x, col_y, line_idx, d_dot_p in (
+        (s2 * inv_det, -c2 * inv_det, first[idx], c1 * y - s1 * x),
+        (-s1 * inv_det, c1 * inv_det, second[idx], c2 * y - s2 * x),
+    ):
+        # var(δρ − (d·p) δα) from the line's (α, ρ) covariance.
+        lc = lines.cov[line_idx]
+        var = d_dot_p * d_dot_p * lc[:, 0, 0] - 2.0 * d_dot_p * lc[:, 0, 1] + lc[:, 1, 1]
+        cov[:, 0, 0] += var * col_x * col_x
+        cov[:, 0, 1] += var * col_x * col_y
+        cov[:, 1, 1] += var * col_y * col_y
+    cov[:, 1, 0] = cov[:, 0, 1]
+    cov[:, 0, 0] += sigma_floor_m**2
+    cov[:, 1, 1] += sigma_floor_m**2
+    angle = angle[idx]
+    return Corners(xy, cov, angle, a)

@@ -17,8 +17,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from estimator.association import (
+    COL_J,
     COL_NX,
     COL_NY,
+    COL_R,
     COL_RHO,
     COL_RHO2,
     COL_W,
@@ -27,7 +29,7 @@ from estimator.association import (
 )
 from estimator.params import RobustParams
 from estimator.scan import FloatArray
-from estimator.solve import apply, point_to_point_system, solve3
+from estimator.solve import solve3_floats
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -53,6 +55,7 @@ class Registration:
 
 
 # A Gauss-Newton step this small (1 mm, 0.006°) has converged: well under the sensor noise.
+# Not looser: in a long corridor the axis creeps a few mm per step and must be let finish.
 CONVERGED_M = 1e-3
 CONVERGED_RAD = 1e-4
 
@@ -63,9 +66,7 @@ def register(
     x0: FloatArray,
     x_prior: FloatArray,
     prior_info: FloatArray,
-    corner_src: FloatArray,
-    corner_dst: FloatArray,
-    corner_info: FloatArray,
+    corners: CornerTerms,
     params: RobustParams,
     iterations: range | None = None,
 ) -> Registration:
@@ -79,72 +80,141 @@ def register(
         ref: the keyframe's line index.
         x0: initial guess.
         x_prior: the prediction, and `prior_info` its (3, 3) information.
-        corner_src, corner_dst: (m, 2) matched corners, current and keyframe frames, with
-            `corner_info` (m, 2, 2) the information of each pair's difference.
+        corners: the matched corners' terms.
         params: gates, kernel, iterations.
     """
-    x = x0.astype(np.float64).copy()
     n_iter = params.icp_iterations
-    inv_sigma2 = params.range_sigma_m**-2
-    h_geo = np.zeros((3, 3))
-    residual = 0.0
-    matched = 0
-    wsum = 0.0
+    sigma2 = params.range_sigma_m**2
     gates, kernels = _schedule(params)
-    jac = np.empty((3, query_xy.shape[0]))
     steps = list(iterations if iterations is not None else range(n_iter))
+    n = query_xy.shape[0]
+    # The points as complex numbers x + iy (a free view): rotating and moving them is then
+    # one multiply and one add, the bearing one `angle`.
+    query = np.ascontiguousarray(query_xy, dtype=np.float64).view(np.complex128)[:, 0]
+    # The clutter points' second residual (along y): Jacobian (0, 1, (Rq)_x), residual r₂.
+    second = np.zeros((4, n))
+    second[1] = 1.0
+    x_m, y_m, theta = (float(v) for v in x0)
+    # The 3×3 algebra of an iteration runs in plain floats: numpy's per-call cost would be
+    # most of it.
+    (p00, p01, p02), (_, p11, p12), (_, _, p22) = prior_info.tolist()
+    px0, py0, pth0 = (float(v) for v in x_prior)
+    h_geo = (0.0,) * 9
+    weight = np.zeros(n)
+    sum_wr2 = 0.0
     k = 0
     while k < len(steps):
         it = steps[k]
-        c, s = math.cos(float(x[2])), math.sin(float(x[2]))
-        rq = query_xy @ np.array([[c, s], [-s, c]])  # R q, row-wise
-        px, py = rq[:, 0] + x[0], rq[:, 1] + x[1]
-        row = ref.lookup(px, py, nearest_of_three=it >= n_iter - params.icp_fine_iterations)
+        rq = query * complex(math.cos(theta), math.sin(theta))
+        p = rq + complex(x_m, y_m)
+        # Gathered afresh; its rows 0-3 become (nx, ny, ∂r/∂θ, r) of the point-to-line terms.
+        row = ref.lookup(p, nearest_of_three=it >= n_iter - params.icp_fine_iterations)
         nx, ny, w2 = row[COL_NX], row[COL_NY], row[COL_W2]
+        px, py, rqx = p.real, p.imag, rq.real
         # Along the (first) normal; for a point on no line also along y (second residual).
-        r = nx * px + ny * py - row[COL_RHO]
-        r2 = w2 * (py - row[COL_RHO2])
+        r = np.subtract(nx * px + ny * py, row[COL_RHO], out=row[COL_R])
+        np.subtract(ny * rqx, nx * rq.imag, out=row[COL_J])
+        r2 = np.multiply(w2, py - row[COL_RHO2], out=second[3])
+        second[2] = rqx
         d2 = r * r + r2 * r2
-        # Cauchy IRLS weight in units of the nominal point noise, zero beyond the gate.
-        weight = (row[COL_W] * (d2 < gates[it] ** 2)) * (
-            inv_sigma2 / (1.0 + d2 * kernels[it] ** -2)
+        # Cauchy IRLS weight in units of the nominal point noise, zero beyond the gate:
+        # 1 / (σ² (1 + d²/k²)).
+        weight = np.where(d2 < gates[it] ** 2, row[COL_W], 0.0) / (
+            d2 * (sigma2 / kernels[it] ** 2) + sigma2
         )
-        rqx = rq[:, 0]
-        jac[0], jac[1] = nx, ny
-        np.subtract(ny * rqx, nx * rq[:, 1], out=jac[2])
-        wj = jac * weight
-        h = wj @ jac.T
-        g = wj @ r
-        # The second residual's Jacobian is (0, 1, (Rq)_x).
-        weight2 = weight * w2
-        wx = weight2 * rqx
-        s0, s1, s2 = float(weight2.sum()), float(wx.sum()), float(wx @ rqx)
-        h[1, 1] += s0
-        h[1, 2] += s1
-        h[2, 1] += s1
-        h[2, 2] += s2
-        g[1] += float(weight2 @ r2)
-        g[2] += float(wx @ r2)
-        if corner_src.shape[0]:
-            cp = apply(x, corner_src)
-            h_c, g_c = point_to_point_system(cp, cp - x[:2], corner_dst, corner_info)
-            h += h_c
-            g += g_c
-        h_geo = h
-        dx_prior = x - x_prior
-        dx_prior[2] = math.remainder(float(dx_prior[2]), math.tau)
-        step = solve3(h + prior_info, -(g + prior_info @ dx_prior))
+        lhs = row[:4]
+        hg = ((lhs * weight) @ lhs.T + (second * (weight * w2)) @ second.T).tolist()
+        (h00, h01, h02, g0), (_, h11, h12, g1), (_, _, h22, g2), (_, _, _, sum_wr2) = hg
+        if corners.count:
+            c00, c01, c02, c11, c12, c22, cg0, cg1, cg2 = corners.system(x_m, y_m, theta)
+            h00, h01, h02, g0 = h00 + c00, h01 + c01, h02 + c02, g0 + cg0
+            h11, h12, g1 = h11 + c11, h12 + c12, g1 + cg1
+            h22, g2 = h22 + c22, g2 + cg2
+        h_geo = (h00, h01, h02, h01, h11, h12, h02, h12, h22)
+        # Pull towards the prediction: + P (x − x_prior) in the gradient, + P in H.
+        e0, e1 = x_m - px0, y_m - py0
+        e2 = math.remainder(theta - pth0, math.tau)
+        step = solve3_floats(
+            h00 + p00,
+            h01 + p01,
+            h02 + p02,
+            h11 + p11,
+            h12 + p12,
+            h22 + p22,
+            -(g0 + p00 * e0 + p01 * e1 + p02 * e2),
+            -(g1 + p01 * e0 + p11 * e1 + p12 * e2),
+            -(g2 + p02 * e0 + p12 * e1 + p22 * e2),
+        )
         if step is None:
-            return Registration(x0.copy(), np.zeros((3, 3)), 0.0, 0, 0.0, query_xy.shape[0])
-        x = x + step
-        wsum = float(weight.sum())
-        residual = math.sqrt(float(weight @ (r * r)) / wsum) if wsum > 0 else 0.0
-        matched = int(np.count_nonzero(weight))
+            return Registration(x0.copy(), np.zeros((3, 3)), 0.0, 0, 0.0, n)
+        dx, dy, dth = step
+        x_m, y_m, theta = x_m + dx, y_m + dy, theta + dth
         # Converged before the gate is narrow: go straight to the narrowest step.
-        still = abs(step[0]) + abs(step[1]) < CONVERGED_M and abs(step[2]) < CONVERGED_RAD
+        still = abs(dx) + abs(dy) < CONVERGED_M and abs(dth) < CONVERGED_RAD
         k = len(steps) - 1 if still and k < len(steps) - 2 else k + 1
-    x[2] = math.remainder(float(x[2]), math.tau)
-    return Registration(x, h_geo, residual, matched, wsum / inv_sigma2, query_xy.shape[0])
+    # Σw r² above counts the line residuals only, as the reported RMS always has.
+    wsum = float(weight.sum())
+    residual = math.sqrt(sum_wr2 / wsum) if wsum > 0 else 0.0
+    matched = int(np.count_nonzero(weight))
+    x = np.array([x_m, y_m, math.remainder(theta, math.tau)])
+    info = np.array(h_geo).reshape(3, 3)
+    return Registration(x, info, residual, matched, wsum * sigma2, n)
+
+
+class CornerTerms:
+    """Matched corners as point-to-point terms of the registration.
+
+    Each pair contributes the residual R(θ) e + t − q with information I (e the corner in the
+    current scan, q its match in the keyframe). With f = (−e_y, e_x), R e = c e + s f and
+    ∂(R e)/∂θ = c f − s e (c, s = cos θ, sin θ), so every sum over the pairs in the normal
+    equations is a fixed combination of c, s, t and a few sums computed here once: an
+    iteration then costs a few dozen float operations, whatever the number of corners.
+
+    Args:
+        src: (m, 2) corner positions e in the current scan.
+        dst: (m, 2) their matches q in the keyframe.
+        info: (m, 2, 2) information I of each pair's difference (symmetric).
+    """
+
+    __slots__ = ("_sums", "count")
+
+    def __init__(self, src: FloatArray, dst: FloatArray, info: FloatArray) -> None:
+        self.count = int(src.shape[0])
+        if self.count == 0:
+            self._sums: tuple[float, ...] = ()
+            return
+        e = src
+        f = np.column_stack((-src[:, 1], src[:, 0]))
+        ie = np.einsum("mij,mj->mi", info, e)  # I e
+        if_ = np.einsum("mij,mj->mi", info, f)  # I f
+        iq = np.einsum("mij,mj->mi", info, dst)  # I q
+        s_i = info.sum(axis=0)
+        self._sums = (
+            *s_i[0].tolist(),  # Σ I (row 0, row 1)
+            *s_i[1].tolist(),
+            *ie.sum(axis=0).tolist(),  # E = Σ I e
+            *if_.sum(axis=0).tolist(),  # F = Σ I f
+            *iq.sum(axis=0).tolist(),  # Q = Σ I q
+            float(np.sum(f * if_)),  # Σ fᵀ I f
+            float(np.sum(f * ie)),  # Σ fᵀ I e
+            float(np.sum(e * ie)),  # Σ eᵀ I e
+            float(np.sum(f * iq)),  # Σ fᵀ I q
+            float(np.sum(e * iq)),  # Σ eᵀ I q
+        )
+
+    def system(self, x_m: float, y_m: float, theta_rad: float) -> tuple[float, ...]:
+        """Upper triangle of H (h00, h01, h02, h11, h12, h22) and g (g0, g1, g2) of the
+        corner residuals at (x_m, y_m, theta_rad)."""
+        (s00, s01, _, s11, ex, ey, fx, fy, qx, qy, fif, fie, eie, fiq, eiq) = self._sums
+        c, s = math.cos(theta_rad), math.sin(theta_rad)
+        # I·∂r/∂θ summed: c F − s E.
+        w0, w1 = c * fx - s * ex, c * fy - s * ey
+        h22 = c * c * fif - 2.0 * c * s * fie + s * s * eie
+        # Σ I r = c E + s F + (Σ I) t − Q.
+        g0 = c * ex + s * fx + s00 * x_m + s01 * y_m - qx
+        g1 = c * ey + s * fy + s01 * x_m + s11 * y_m - qy
+        g2 = (c * c - s * s) * fie + c * s * (fif - eie) + w0 * x_m + w1 * y_m - (c * fiq - s * eiq)
+        return s00, s01, w0, s11, w1, h22, g0, g1, g2
 
 
 _SCHEDULES: dict[RobustParams, tuple[list[float], list[float]]] = {}

@@ -21,7 +21,7 @@ from estimator.features import Features, extract
 from estimator.keyframe import Keyframe, needs_new_keyframe
 from estimator.motion import ConstantVelocity
 from estimator.params import RobustParams
-from estimator.registration import Registration, register
+from estimator.registration import CornerTerms, Registration, register
 from estimator.scan import FloatArray, Scan
 from estimator.solve import weighted_kabsch
 from estimator.types import Corner, Pose2, PoseEstimate
@@ -180,20 +180,10 @@ class RobustEstimator:
         prior = self._prior_info()
         # Dense scans are thinned on the query side (the reference keeps every point).
         query = xy[:: -(-xy.shape[0] // prm.max_query_points)]
+        corners = CornerTerms(pairs.src, pairs.dst, pairs.info)
 
         def run(x0: FloatArray, iterations: range) -> Registration:
-            return register(
-                query,
-                kf.index,
-                x0,
-                x_pred,
-                prior,
-                pairs.src,
-                pairs.dst,
-                pairs.info,
-                prm,
-                iterations,
-            )
+            return register(query, kf.index, x0, x_pred, prior, corners, prm, iterations)
 
         if last_iterations:
             return run(starts[0], range(prm.icp_iterations - last_iterations, prm.icp_iterations))
@@ -353,4 +343,9 @@ def _pair_information(
     c, s = math.cos(theta_rad), math.sin(theta_rad)
     rot = np.array([[c, -s], [s, c]])
     cov = rot @ cur.corners.cov[ci] @ rot.T + ref.corners.cov[ri]
-    return np.asarray(np.linalg.inv(cov))
+    # 2×2 inverses written out (numpy's batched inverse costs more at a handful of pairs);
+    # every covariance holds the corner noise floor, so the determinant is positive.
+    a, b, d = cov[:, 0, 0], cov[:, 0, 1], cov[:, 1, 1]
+    inv_det = 1.0 / (a * d - b * b)
+    inv = np.stack((d, -b, -b, a), axis=1).reshape(-1, 2, 2) * inv_det[:, None, None]
+    return np.asarray(inv)

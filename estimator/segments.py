@@ -118,30 +118,33 @@ def split(
     s, e = starts.astype(np.intp), stops.astype(np.intp)
     keep = e - s >= min_points
     s, e = s[keep], e[keep]
-    x, y = xy[:, 0], xy[:, 1]
-    r = np.hypot(x, y)
+    # Points as complex numbers: a chord and every point's offset along it are one subtraction
+    # and one product per level (numpy's per-call cost, not arithmetic, is the budget here).
+    z = xy[:, 0] + 1j * xy[:, 1]
+    r = np.abs(z)
     while s.size:
         length = e - s
         offsets = np.cumsum(length) - length
         seg = np.repeat(np.arange(s.size), length)
-        idx = np.arange(offsets[-1] + length[-1]) - np.repeat(offsets - s, length)
-        ax, ay = x[s], y[s]
-        cx, cy = x[e - 1] - ax, y[e - 1] - ay
-        inv_norm = 1.0 / np.maximum(np.hypot(cx, cy), 1e-9)
-        # Distance to the chord, scaled by the chord's length (divided out per segment below).
-        dist = np.abs(cx[seg] * (y[idx] - ay[seg]) - cy[seg] * (x[idx] - ax[seg]))
+        idx = np.arange(offsets[-1] + length[-1]) - (offsets - s).take(seg)
+        za = z.take(s)
+        chord = z.take(e - 1) - za
+        # Im(conj(c)·(p − a)) is the distance to the chord times its length |c|.
+        dist = np.abs((chord.conj().take(seg) * (z.take(idx) - za.take(seg))).imag)
         dmax = np.maximum.reduceat(dist, offsets)
-        bent = dmax * inv_norm > tol_m + tol_per_m * 0.5 * (r[s] + r[e - 1])
+        tol = (tol_m + tol_per_m * 0.5 * (r.take(s) + r.take(e - 1))) * np.abs(chord)
+        bent = dmax > tol
+        if not bent.any():
+            done_s.append(s)
+            done_e.append(e)
+            break
         done_s.append(s[~bent])
         done_e.append(e[~bent])
-        if not bent.any():
-            break
         # First farthest point of every segment (the index itself where it is the farthest).
-        at_max = np.where(dist >= dmax[seg], idx, _NO_INDEX)
+        at_max = np.where(dist >= dmax.take(seg), idx, _NO_INDEX)
         cut = np.minimum.reduceat(at_max, offsets)[bent]
-        bs, be = s[bent], e[bent]
-        s = np.concatenate((bs, cut + 1))
-        e = np.concatenate((cut, be))
+        s = np.concatenate((s[bent], cut + 1))
+        e = np.concatenate((cut, e[bent]))
         keep = e - s >= min_points
         s, e = s[keep], e[keep]
     out_s = np.concatenate(done_s) if done_s else np.zeros(0, np.intp)

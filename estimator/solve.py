@@ -58,30 +58,33 @@ def apply(x: FloatArray, pts: FloatArray) -> FloatArray:
     )
 
 
-def point_to_point_system(
-    p_ref: FloatArray, rot_q: FloatArray, target: FloatArray, info: FloatArray
-) -> tuple[FloatArray, FloatArray]:
-    """Normal equations of 2D residuals p − target, each with a 2×2 information matrix."""
-    r = p_ref - target
-    # J_i = [[1, 0, −(Rq)_y], [0, 1, (Rq)_x]]
-    jac = np.zeros((r.shape[0], 2, 3))
-    jac[:, 0, 0] = jac[:, 1, 1] = 1.0
-    jac[:, 0, 2] = -rot_q[:, 1]
-    jac[:, 1, 2] = rot_q[:, 0]
-    ij = info @ jac
-    h = np.einsum("nki,nkj->ij", jac, ij)
-    g = np.einsum("nki,nk->i", ij, r)
-    return h, g
-
-
 def solve3(a: FloatArray, b: FloatArray) -> FloatArray | None:
-    """x with a x = b for a symmetric positive definite 3×3 `a` (Cholesky in plain floats).
+    """x with a x = b for a symmetric positive definite 3×3 `a` (see `solve3_floats`).
 
-    numpy's general solver costs more than the whole Gauss-Newton iteration around it at this
-    size. Returns None when `a` is not positive definite or anything is not finite.
+    Returns None when `a` is not positive definite or anything is not finite.
     """
     (a00, a01, a02), (_, a11, a12), (_, _, a22) = a.tolist()
-    b0, b1, b2 = b.tolist()
+    out = solve3_floats(a00, a01, a02, a11, a12, a22, *b.tolist())
+    return None if out is None else np.array(out)
+
+
+def solve3_floats(
+    a00: float,
+    a01: float,
+    a02: float,
+    a11: float,
+    a12: float,
+    a22: float,
+    b0: float,
+    b1: float,
+    b2: float,
+) -> tuple[float, float, float] | None:
+    """x with a x = b for a symmetric positive definite 3×3 `a` given by its upper triangle.
+
+    Cholesky in plain floats: numpy's general solver costs more than the whole Gauss-Newton
+    iteration around it at this size. Returns None when `a` is not positive definite or
+    anything is not finite.
+    """
     if not a00 > 0.0:
         return None
     l00 = math.sqrt(a00)
@@ -101,5 +104,6 @@ def solve3(a: FloatArray, b: FloatArray) -> FloatArray | None:
     x2 = y2 / l22
     x1 = (y1 - l21 * x2) / l11
     x0 = (y0 - l10 * x1 - l20 * x2) / l00
-    out = np.array([x0, x1, x2])
-    return out if bool(np.all(np.isfinite(out))) else None
+    if not (math.isfinite(x0) and math.isfinite(x1) and math.isfinite(x2)):
+        return None
+    return x0, x1, x2

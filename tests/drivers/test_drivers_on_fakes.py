@@ -14,7 +14,10 @@ from fake_support import match_truth, read_scans, wrap
 from drivers.driver import make_driver
 from drivers.errors import DeviceError, DeviceTimeout, DriverConfigError
 from drivers.fake import Faults, make_fake
+from drivers.fake.rplidar import FakeRplidar
+from drivers.sim import SimScan
 from drivers.transport import SerialTransport
+from estimator.scan import Scan
 
 # model, driver options, range quantum of the scan mode (m)
 CASES = [
@@ -56,6 +59,7 @@ class TestTruth:
     def test_rplidar_info_and_motor(self) -> None:
         """The driver reads GET_INFO/GET_HEALTH, runs the motor by PWM, and stops it on close."""
         with make_fake("rplidar", time_scale=4.0) as dev:
+            assert isinstance(dev, FakeRplidar)
             with make_driver("rplidar", dev.path) as drv:
                 read_scans(drv, 1)
                 assert drv.info["firmware"] == "1.29" and drv.info["health"] == "ok"
@@ -74,7 +78,8 @@ class TestTruth:
         period_s = 1.0 / (dev.simulator.sensor.rate_hz * 2.0)
         gaps = np.diff([s.stamp_ns for s in scans]) / 1e9
         assert np.median(gaps) == pytest.approx(period_s, rel=0.15)
-        assert scans[-1].time_offsets_s[-1] == pytest.approx(period_s, rel=0.05)
+        offsets = scans[-1].time_offsets_s
+        assert offsets is not None and offsets[-1] == pytest.approx(period_s, rel=0.05)
 
 
 class TestFaults:
@@ -103,6 +108,43 @@ class TestFaults:
         assert dev.counters.bytes_corrupted > 0
         assert stats.bad_checksum + stats.resyncs + stats.rejected > 0
         assert all(np.isfinite(s.ranges_m).all() for s in scans)
+
+    def test_hokuyo_keeps_the_good_lines_of_corrupted_scans(self) -> None:
+        """At 1 % corrupted bytes about half of an MD scan's 64-char lines fail their checksum:
+        scans keep coming, the lost beams are invalid and every valid beam is the streamed one."""
+        with (
+            make_fake("hokuyo", time_scale=4.0, history=1024) as dev,
+            make_driver("hokuyo", dev.path) as drv,
+        ):
+            read_scans(drv, 1)
+            dev.faults = Faults(corrupt_prob=0.01, seed=5)
+            scans = read_scans(drv, 40, timeout_s=10.0)
+            stats = drv.stats
+        partial = [s for s in scans if s.meta["beams_lost"]]
+        assert len(partial) >= 20
+        history = dev.streamed()
+        kept = wrong = 0
+        for scan in partial:
+            v = scan.valid
+
+            def misses(sim: SimScan, scan: Scan = scan, v: np.ndarray = v) -> int:
+                off = np.abs(scan.ranges_m[v] - sim.ranges_m[v]) > 0.0005 + 1e-9
+                return int(off.sum()) + int((v & ~sim.valid).sum())
+
+            # the streamed revolution it decodes: the one it agrees with on the most beams
+            sim = min(
+                (s for s in history if s.angles_rad.shape == scan.angles_rad.shape), key=misses
+            )
+            np.testing.assert_allclose(wrap(scan.angles_rad - sim.angles_rad), 0.0, atol=2e-4)
+            lost = int(scan.meta["beams_lost"])  # type: ignore[call-overload]
+            assert lost < len(scan)
+            kept += int(v.sum())
+            # beams valid on the wire but not in the scan beyond the lost ones were misread too
+            wrong += misses(sim) + max(0, int((sim.valid & ~v).sum()) - lost)
+        # SCIP's 6-bit line sum cannot see two errors on one line that cancel (the same bit
+        # flipped both ways): at 1 % about 1 line in 200, a few beams in 10 000; nothing else does
+        assert kept > 0 and wrong <= 2e-3 * kept, (wrong, kept)
+        assert stats.bad_checksum >= 20  # bad lines, counted one by one
 
     def test_stall_raises_device_timeout_and_reads_stay_short(self) -> None:
         """A silent device: each read returns within ~the timeout, then DeviceTimeout."""

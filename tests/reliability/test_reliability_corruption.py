@@ -4,12 +4,12 @@ The fake runs clean, then corrupts for 3 s, then runs clean again. The daemon mu
 damage in `status` within about a second (status is published at 1 Hz), keep going, publish only
 finite poses, and be back to `ok` within 1 s of the corruption ending.
 
-What survives differs by protocol, and the test states it: RPLIDAR standard nodes (5 bytes) and
-LD06 packets (47 bytes, CRC-8) lose the damaged frames only, so poses keep coming (at 1 % an LD06
-loses ~38 % of its packets, and the driver then drops some revolutions: ≥ 40 % of the rate is
-required, 70-85 % is typical); a Hokuyo SCIP scan is one ~3.3 kB message with a checksum per
-64-byte line, so at 1 % nearly every scan has a bad line and is rejected whole: no poses, and
-`status` must say `degraded` instead.
+What survives differs by protocol: RPLIDAR standard nodes (5 bytes) and LD06 packets (47 bytes,
+CRC-8) lose the damaged frames only, so poses keep coming (at 1 % an LD06 loses ~38 % of its
+packets, and the driver then drops some revolutions: ≥ 40 % of the rate is required, 70-85 % is
+typical); a Hokuyo SCIP scan is one ~3.3 kB message with a checksum per 64-byte line, so at 1 %
+about half its lines are bad: the driver keeps the beams of the good lines and drops only scans
+whose echo, status or timestamp is hit (~25 %), so poses keep coming too.
 """
 
 from __future__ import annotations
@@ -31,7 +31,7 @@ from drivers.fake import Faults
 from protocol import Status
 
 # model -> (nominal scan rate Hz, whether poses keep flowing under 1 % corruption)
-MODELS = {"rplidar": (10.0, True), "ld06": (10.0, True), "hokuyo": (40.0, False)}
+MODELS = {"rplidar": (10.0, True), "ld06": (10.0, True), "hokuyo": (40.0, True)}
 CORRUPT_S = 3.0
 
 
