@@ -49,7 +49,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from estimator.scan import FloatArray, Scan
+from estimator.scan import MAX_PLAUSIBLE_RANGE_M, FloatArray, Scan
 from estimator.types import Corner, Pose2, PoseEstimate, wrap_angle
 
 IntArray = npt.NDArray[np.intp]
@@ -391,7 +391,7 @@ class PaperEstimator:
                 & np.isfinite(ranges)
                 & np.isfinite(bearings)
                 & (ranges > 0.0)
-                & (ranges < scan.max_range_m)
+                & (ranges < min(scan.max_range_m, MAX_PLAUSIBLE_RANGE_M))
             )
         r, t = ranges[use], bearings[use]
         xy = np.column_stack((r * np.cos(t), r * np.sin(t)))

@@ -22,7 +22,7 @@ from estimator.keyframe import Keyframe, needs_new_keyframe
 from estimator.motion import ConstantVelocity
 from estimator.params import RobustParams
 from estimator.registration import CornerTerms, Registration, register
-from estimator.scan import FloatArray, Scan
+from estimator.scan import MAX_PLAUSIBLE_RANGE_M, FloatArray, Scan
 from estimator.solve import weighted_kabsch
 from estimator.types import Corner, Pose2, PoseEstimate
 
@@ -208,7 +208,7 @@ class RobustEstimator:
                 & np.isfinite(scan.ranges_m)
                 & np.isfinite(scan.angles_rad)
                 & (scan.ranges_m > 0.0)
-                & (scan.ranges_m < scan.max_range_m)
+                & (scan.ranges_m < min(scan.max_range_m, MAX_PLAUSIBLE_RANGE_M))
             )
         r, a = scan.ranges_m[ok], scan.angles_rad[ok]
         xy = np.column_stack((r * np.cos(a), r * np.sin(a)))

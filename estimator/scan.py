@@ -14,6 +14,10 @@ import numpy.typing as npt
 FloatArray = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]
 
+# No 2D lidar measures a kilometre: a reading beyond is corrupt, whatever `valid` and
+# `max_range_m` say, and squaring such numbers in the geometry would overflow.
+MAX_PLAUSIBLE_RANGE_M = 1000.0
+
 
 @dataclass(frozen=True, slots=True, eq=False)
 class Scan:
