@@ -14,6 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
+from drivers.framing import FixedFramer
 from drivers.stats import FrameStats
 
 HEADER = 0x54
@@ -61,6 +62,16 @@ def _crc8_rows(rows: U8Array) -> U8Array:
     for col in range(PACKET_SIZE - 1):
         crc = CRC_TABLE[crc ^ rows[:, col]]
     return crc
+
+
+def _headers_ok(rows: U8Array) -> npt.NDArray[np.bool_]:
+    ok: npt.NDArray[np.bool_] = (rows[:, 0] == HEADER) & (rows[:, 1] == VER_LEN)
+    return ok
+
+
+def _packets_ok(rows: U8Array) -> npt.NDArray[np.bool_]:
+    ok: npt.NDArray[np.bool_] = _headers_ok(rows) & (_crc8_rows(rows) == rows[:, PACKET_SIZE - 1])
+    return ok
 
 
 def encode_packet(
@@ -155,48 +166,16 @@ class Ld06Decoder:
     def __init__(self, point_rate_hz: float = POINT_RATE_HZ) -> None:
         self.stats = FrameStats()
         self.point_rate_hz = point_rate_hz
-        self._buf = bytearray()
-        self._synced = False
+        self._framer = FixedFramer(
+            PACKET_SIZE, _packets_ok, self._hunt, self.stats, has_header=_headers_ok
+        )
 
     def reset(self) -> None:
         """Drop partial data (after a reconnect); the counters are kept."""
-        self._buf.clear()
-        self._synced = False
+        self._framer.reset()
 
     def feed(self, data: bytes) -> list[Points]:
-        self._buf += data
-        arr = np.frombuffer(bytes(self._buf), np.uint8)
-        n_bytes = arr.shape[0]
-        pos = 0
-        runs: list[U8Array] = []
-        while True:
-            if not self._synced:
-                found = self._hunt(arr, pos)
-                if found < 0:
-                    skip = max(0, n_bytes - PACKET_SIZE + 1 - pos)
-                    self.stats.bytes_skipped += skip
-                    pos += skip
-                    break
-                self.stats.bytes_skipped += found - pos
-                pos = found
-                self._synced = True
-            count = (n_bytes - pos) // PACKET_SIZE
-            if count == 0:
-                break
-            rows = arr[pos : pos + count * PACKET_SIZE].reshape(count, PACKET_SIZE)
-            head_ok = (rows[:, 0] == HEADER) & (rows[:, 1] == VER_LEN)
-            ok = head_ok & (_crc8_rows(rows) == rows[:, 46])
-            good = count if bool(ok.all()) else int(np.argmin(ok))
-            if good:
-                runs.append(rows[:good])
-            pos += good * PACKET_SIZE
-            if good == count:
-                break
-            if head_ok[good]:
-                self.stats.bad_checksum += 1
-            self.stats.resyncs += 1
-            self._synced = False
-        del self._buf[:pos]
+        runs = [run for run in self._framer.feed(data) if run.shape[0]]
         if not runs:
             return []
         rows = runs[0] if len(runs) == 1 else np.concatenate(runs)

@@ -19,6 +19,7 @@ from enum import IntEnum
 import numpy as np
 import numpy.typing as npt
 
+from drivers.framing import FixedFramer
 from drivers.stats import FrameStats
 
 SYNC = 0xA5
@@ -377,6 +378,42 @@ def _nodes_ok(b0: U8Array, b1: U8Array, b2: U8Array) -> BoolArray:
     return ok
 
 
+def _node_rows_ok(nodes: U8Array) -> BoolArray:
+    return _nodes_ok(nodes[:, 0], nodes[:, 1], nodes[:, 2])
+
+
+def _hunt_nodes(arr: U8Array, pos: int) -> int:
+    """Offset of the next three consecutive plausible nodes, or -1."""
+    span = arr.shape[0] - pos - 3 * NODE_SIZE + 1  # offsets with three nodes of lookahead
+    if span <= 0:
+        return -1
+    w = arr[pos:]
+    ok = _nodes_ok(w[:-2], w[1:-1], w[2:])
+    cand = ok[:span] & ok[NODE_SIZE : NODE_SIZE + span] & ok[2 * NODE_SIZE : 2 * NODE_SIZE + span]
+    hits = np.flatnonzero(cand)
+    return pos + int(hits[0]) if hits.shape[0] else -1
+
+
+def _capsule_sync_ok(caps: U8Array) -> BoolArray:
+    ok: BoolArray = ((caps[:, 0] >> 4) == 0xA) & ((caps[:, 1] >> 4) == 0x5)
+    return ok
+
+
+def _hunt_capsule(arr: U8Array, pos: int) -> int:
+    """Offset of the next capsule with good sync nibbles and checksum, or -1."""
+    last = arr.shape[0] - CAPSULE_SIZE
+    if last < pos:
+        return -1
+    w = arr[pos : last + 2]
+    heads = np.flatnonzero(((w[:-1] >> 4) == 0xA) & ((w[1:] >> 4) == 0x5)) + pos
+    for head in heads:
+        if head > last:
+            break
+        if bool(_capsules_ok(arr[None, head : head + CAPSULE_SIZE])[0]):
+            return int(head)
+    return -1
+
+
 def _capsules_ok(caps: U8Array) -> BoolArray:
     checksum = np.bitwise_xor.reduce(caps[:, 2:], axis=1)
     expected = (caps[:, 0] & 0x0F) | ((caps[:, 1] & 0x0F) << 4)
@@ -400,14 +437,22 @@ class RplidarDecoder:
     def __init__(self) -> None:
         self.stats = FrameStats()
         self._buf = bytearray()
+        # Nodes have no checksum: trust an alignment only after three good nodes in a row.
+        self._nodes = FixedFramer(
+            NODE_SIZE, _node_rows_ok, _hunt_nodes, self.stats, lookahead=3 * NODE_SIZE
+        )
+        self._capsules = FixedFramer(
+            CAPSULE_SIZE, _capsules_ok, _hunt_capsule, self.stats, has_header=_capsule_sync_ok
+        )
         self.reset()
 
     def reset(self) -> None:
         """Forget any stream and partial data: expect a response descriptor next (counters stay)."""
         self._buf.clear()
+        self._nodes.reset()
+        self._capsules.reset()
         self._stream: int | None = None
         self._pending: Descriptor | None = None  # single response waiting for its payload
-        self._synced = False
         self._prev_capsule: U8Array | None = None
         self._last_base_deg: float | None = None
 
@@ -468,7 +513,8 @@ class RplidarDecoder:
             self._pending = desc
         else:
             self._stream = desc.ans_type
-            self._synced = False
+            self._nodes.reset()
+            self._capsules.reset()
         return True
 
     def _skip(self, n: int) -> None:
@@ -480,88 +526,18 @@ class RplidarDecoder:
     # -- standard nodes
 
     def _feed_nodes(self, out: list[Frame]) -> None:
-        arr = np.frombuffer(bytes(self._buf), np.uint8)
-        n_bytes = arr.shape[0]
-        pos = 0
-        batches: list[U8Array] = []
-        while True:
-            if not self._synced:
-                span = n_bytes - pos - 3 * NODE_SIZE + 1  # offsets with three nodes of lookahead
-                if span <= 0:
-                    break
-                w = arr[pos:]
-                ok = _nodes_ok(w[:-2], w[1:-1], w[2:])
-                cand = (
-                    ok[:span]
-                    & ok[NODE_SIZE : NODE_SIZE + span]
-                    & ok[2 * NODE_SIZE : 2 * NODE_SIZE + span]
-                )
-                hits = np.flatnonzero(cand)
-                if hits.shape[0] == 0:
-                    self.stats.bytes_skipped += span
-                    pos += span
-                    break
-                self.stats.bytes_skipped += int(hits[0])
-                pos += int(hits[0])
-                self._synced = True
-            count = (n_bytes - pos) // NODE_SIZE
-            if count == 0:
-                break
-            nodes = arr[pos : pos + count * NODE_SIZE].reshape(count, NODE_SIZE)
-            ok = _nodes_ok(nodes[:, 0], nodes[:, 1], nodes[:, 2])
-            good = count if bool(ok.all()) else int(np.argmin(ok))
-            if good:
-                batches.append(nodes[:good])
-            pos += good * NODE_SIZE
-            if good == count:
-                break
-            self._synced = False
-            self.stats.resyncs += 1
-        del self._buf[:pos]
-        if batches:
-            nodes = batches[0] if len(batches) == 1 else np.concatenate(batches)
+        runs = [run for run in self._nodes.feed(self._take()) if run.shape[0]]
+        if runs:
+            nodes = runs[0] if len(runs) == 1 else np.concatenate(runs)
             out.append(_decode_nodes(nodes))
             self.stats.frames += nodes.shape[0]
 
     # -- capsules
 
     def _feed_capsules(self, out: list[Frame]) -> None:
-        arr = np.frombuffer(bytes(self._buf), np.uint8)
-        n_bytes = arr.shape[0]
-        pos = 0
-        runs: list[U8Array] = []
-        while True:
-            if not self._synced:
-                found = self._hunt_capsule(arr, pos)
-                if found < 0:
-                    skip = max(0, n_bytes - CAPSULE_SIZE + 1 - pos)
-                    self.stats.bytes_skipped += skip
-                    pos += skip
-                    break
-                self.stats.bytes_skipped += found - pos
-                pos = found
-                self._synced = True
-            count = (n_bytes - pos) // CAPSULE_SIZE
-            if count == 0:
-                break
-            caps = arr[pos : pos + count * CAPSULE_SIZE].reshape(count, CAPSULE_SIZE)
-            ok = _capsules_ok(caps)
-            good = count if bool(ok.all()) else int(np.argmin(ok))
-            if good:
-                runs.append(caps[:good])
-            pos += good * CAPSULE_SIZE
-            if good == count:
-                break
-            bad = caps[good]
-            if (bad[0] >> 4) == 0xA and (bad[1] >> 4) == 0x5:
-                self.stats.bad_checksum += 1
-            self.stats.resyncs += 1
-            self._synced = False
-            # close the current run: the interpolation chain must not bridge a lost capsule
-            runs.append(np.empty((0, CAPSULE_SIZE), np.uint8))
-        del self._buf[:pos]
-        for run in runs:
+        for run in self._capsules.feed(self._take()):
             if run.shape[0] == 0:
+                # a resync: the interpolation chain must not bridge a lost capsule
                 self._prev_capsule = None
                 continue
             self.stats.frames += run.shape[0]
@@ -569,21 +545,11 @@ class RplidarDecoder:
             if batch is not None:
                 out.append(batch)
 
-    @staticmethod
-    def _hunt_capsule(arr: U8Array, pos: int) -> int:
-        """Offset of the next capsule with good sync nibbles and checksum, or -1."""
-        last = arr.shape[0] - CAPSULE_SIZE
-        if last < pos:
-            return -1
-        w = arr[pos : last + 2]
-        heads = np.flatnonzero(((w[:-1] >> 4) == 0xA) & ((w[1:] >> 4) == 0x5)) + pos
-        for head in heads:
-            if head > last:
-                break
-            cap = arr[head : head + CAPSULE_SIZE]
-            if bool(_capsules_ok(cap[None, :])[0]):
-                return int(head)
-        return -1
+    def _take(self) -> bytes:
+        """The bytes after the descriptor, handed to the stream's framer."""
+        data = bytes(self._buf)
+        self._buf.clear()
+        return data
 
     def _capsule_run(self, run: U8Array) -> Measurements | None:
         """Samples of every capsule in `run` whose successor is known (SDK `_capsuleToNormal`)."""
