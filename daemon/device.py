@@ -47,8 +47,13 @@ def open_device_source(config: Config) -> Iterator[Device]:
     fake = make_sim_device(config)
     with fake:
         port = fake.path
-        log.info("sim_device", model=sim.model, port=port, rate_hz=fake.simulator.sensor.rate_hz,
-                 beams=fake.simulator.sensor.n_beams)
+        log.info(
+            "sim_device",
+            model=sim.model,
+            port=port,
+            rate_hz=fake.simulator.sensor.rate_hz,
+            beams=fake.simulator.sensor.n_beams,
+        )
         factory = partial(make_driver, sim.model, port, None)
         yield Device(factory, port, f"sim/{sim.model}:{port}", DeviceError)
 
@@ -87,6 +92,8 @@ def make_sim_device(config: Config) -> SimDevice:
         people=sim.people,
     )
     classes: dict[str, type[SimDevice]] = {
-        "rplidar": FakeRplidar, "ld06": FakeLd06, "hokuyo": FakeHokuyo
+        "rplidar": FakeRplidar,
+        "ld06": FakeLd06,
+        "hokuyo": FakeHokuyo,
     }
     return classes[sim.model](simulator, link=sim.link or None)

@@ -15,16 +15,37 @@ DEFAULT_CONNECT = "tcp/127.0.0.1:7447"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("keyexpr", nargs="?", default=DEFAULT_KEYEXPR,
-                        help=f"key expression to subscribe to (default {DEFAULT_KEYEXPR})")
-    parser.add_argument("--connect", action="append", metavar="ENDPOINT",
-                        help=f"endpoint of a daemon or router (default {DEFAULT_CONNECT})")
-    parser.add_argument("--count", type=int, default=0, metavar="N",
-                        help="exit after N messages (default: until interrupted)")
-    parser.add_argument("--liveliness", action="store_true",
-                        help="print liveliness tokens (ALIVE/GONE) instead of samples")
-    parser.add_argument("--timeout", type=float, default=0.0, metavar="S",
-                        help="exit with status 1 if nothing arrived within S seconds")
+    parser.add_argument(
+        "keyexpr",
+        nargs="?",
+        default=DEFAULT_KEYEXPR,
+        help=f"key expression to subscribe to (default {DEFAULT_KEYEXPR})",
+    )
+    parser.add_argument(
+        "--connect",
+        action="append",
+        metavar="ENDPOINT",
+        help=f"endpoint of a daemon or router (default {DEFAULT_CONNECT})",
+    )
+    parser.add_argument(
+        "--count",
+        type=int,
+        default=0,
+        metavar="N",
+        help="exit after N messages (default: until interrupted)",
+    )
+    parser.add_argument(
+        "--liveliness",
+        action="store_true",
+        help="print liveliness tokens (ALIVE/GONE) instead of samples",
+    )
+    parser.add_argument(
+        "--timeout",
+        type=float,
+        default=0.0,
+        metavar="S",
+        help="exit with status 1 if nothing arrived within S seconds",
+    )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -67,8 +88,11 @@ def run(args: argparse.Namespace) -> int:
             line = {"key": key, "alive": sample.kind == zenoh.SampleKind.PUT}
         else:
             encoding = str(sample.encoding)
-            line = {"key": key, "encoding": encoding,
-                    "message": describe(sample.payload.to_bytes(), encoding)}
+            line = {
+                "key": key,
+                "encoding": encoding,
+                "message": describe(sample.payload.to_bytes(), encoding),
+            }
         with contextlib.suppress(queue.Full):  # the terminal cannot keep up: drop, never block
             lines.put_nowait(json.dumps(line, separators=(",", ":")))
 

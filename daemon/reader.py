@@ -23,8 +23,16 @@ from estimator.scan import Scan
 log = get_logger(__name__)
 
 # DriverStats fields summed into the daemon's counters (they restart with each driver object).
-STAT_FIELDS = ("frames", "bad_checksum", "resyncs", "bytes_skipped", "rejected", "bytes_read",
-               "scans", "scans_dropped")
+STAT_FIELDS = (
+    "frames",
+    "bad_checksum",
+    "resyncs",
+    "bytes_skipped",
+    "rejected",
+    "bytes_read",
+    "scans",
+    "scans_dropped",
+)
 
 
 class Driver(Protocol):

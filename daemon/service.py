@@ -110,8 +110,11 @@ class Daemon:
         encoding = zenoh.Encoding(self.codec.encoding)
         drop = zenoh.CongestionControl.DROP  # a slow subscriber must never stall the worker
         self._pose_pub = session.declare_publisher(
-            self.keys.pose, encoding=encoding, congestion_control=drop,
-            priority=zenoh.Priority.DATA_HIGH, express=True,
+            self.keys.pose,
+            encoding=encoding,
+            congestion_control=drop,
+            priority=zenoh.Priority.DATA_HIGH,
+            express=True,
         )
         self._corners_pub = session.declare_publisher(
             self.keys.corners, encoding=encoding, congestion_control=drop, express=True
@@ -156,8 +159,14 @@ class Daemon:
         state = self.state()
         self._publish_status(state)
         sdnotify.ready(self._status_line(state))
-        log.info("started", robot=self.config.robot.id, device=self.device.label,
-                 keys=self.keys.all, encoding=self.codec.encoding, watchdog_s=watchdog_s)
+        log.info(
+            "started",
+            robot=self.config.robot.id,
+            device=self.device.label,
+            keys=self.keys.all,
+            encoding=self.codec.encoding,
+            watchdog_s=watchdog_s,
+        )
         next_status_s = time.monotonic() + cfg.status_period_s
         next_ping_s = time.monotonic()
         while not self.stop.wait(0.05):

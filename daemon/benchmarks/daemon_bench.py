@@ -160,8 +160,9 @@ class FakeProcess:
 
         ctx = multiprocessing.get_context("spawn")
         self._conn, child = ctx.Pipe()
-        self._proc = ctx.Process(target=_serve_fake, args=(model, rate_hz, beams, child),
-                                 daemon=True)
+        self._proc = ctx.Process(
+            target=_serve_fake, args=(model, rate_hz, beams, child), daemon=True
+        )
         self._proc.start()
         if not self._conn.poll(30.0):
             raise RuntimeError("the fake device did not start")
@@ -223,7 +224,8 @@ def run_case(case: str, seconds: float, warmup: float) -> Result:
         log = Path(tmp, "daemon.log").open("wb")  # noqa: SIM115 (closed in the finally below)
         proc = subprocess.Popen(
             [sys.executable, "-m", "daemon", "run", "--config", str(config)],
-            stdout=log, stderr=subprocess.STDOUT,
+            stdout=log,
+            stderr=subprocess.STDOUT,
         )
         arrivals: list[tuple[int, Pose]] = []
         statuses: list[Status] = []
@@ -293,8 +295,11 @@ def run_case(case: str, seconds: float, warmup: float) -> Result:
     if guesses:
         guess = statistics.mode(guesses)
         for candidate in range(guess + 3, guess - 4, -1):
-            lat = [t - fake.last_byte_ns[p.scan_seq + candidate] for t, p in window
-                   if p.scan_seq + candidate in fake.last_byte_ns]
+            lat = [
+                t - fake.last_byte_ns[p.scan_seq + candidate]
+                for t, p in window
+                if p.scan_seq + candidate in fake.last_byte_ns
+            ]
             if lat and sum(1 for x in lat if x < 0) <= 0.01 * len(lat):
                 offset = candidate
                 break
@@ -313,14 +318,16 @@ def run_case(case: str, seconds: float, warmup: float) -> Result:
     path_m = final_m = heading_deg = math.nan
     if len(matched) >= 2:
         truth = [sim.truth_robot_pose(start_s) for _, start_s in matched]
-        path_m = sum(math.dist((a.x_m, a.y_m), (b.x_m, b.y_m))
-                     for a, b in itertools.pairwise(truth))
+        path_m = sum(
+            math.dist((a.x_m, a.y_m), (b.x_m, b.y_m)) for a, b in itertools.pairwise(truth)
+        )
         rel_truth = truth[0].between(truth[-1])
         p0, p1 = matched[0][0], matched[-1][0]
         rel_est = Pose2(p0.x, p0.y, p0.theta).between(Pose2(p1.x, p1.y, p1.theta))
         final_m = math.dist((rel_truth.x_m, rel_truth.y_m), (rel_est.x_m, rel_est.y_m))
-        heading_deg = math.degrees(abs(math.remainder(rel_truth.theta_rad - rel_est.theta_rad,
-                                                      math.tau)))
+        heading_deg = math.degrees(
+            abs(math.remainder(rel_truth.theta_rad - rel_est.theta_rad, math.tau))
+        )
     dropped = scans = 0
     est_ms = est_p99_ms = pipe_ms = pipe_p99_ms = math.nan
     if status0 is not None and status1 is not None:
@@ -328,9 +335,23 @@ def run_case(case: str, seconds: float, warmup: float) -> Result:
         scans = status1.counters.scans - status0.counters.scans
         est_ms, est_p99_ms = status1.estimator_ms_median, status1.estimator_ms_p99
         pipe_ms, pipe_p99_ms = status1.pipeline_ms_median, status1.pipeline_ms_p99
-    return Result(case, len(window), latencies_ms, (cpu1 - cpu0) / (wall1 - wall0), rss_mb,
-                  hwm_mb, dropped, scans, path_m, final_m, heading_deg, est_ms, est_p99_ms,
-                  pipe_ms, pipe_p99_ms)
+    return Result(
+        case,
+        len(window),
+        latencies_ms,
+        (cpu1 - cpu0) / (wall1 - wall0),
+        rss_mb,
+        hwm_mb,
+        dropped,
+        scans,
+        path_m,
+        final_m,
+        heading_deg,
+        est_ms,
+        est_p99_ms,
+        pipe_ms,
+        pipe_p99_ms,
+    )
 
 
 def _percentile(values: list[float], q: float) -> float:
@@ -364,15 +385,17 @@ def print_result(r: Result, *, as_json: bool) -> None:
         "estimator_ms_p99": r.estimator_ms_p99,
         # what the daemon's own path (driver, hand-over, messages, Zenoh) adds to the estimator
         "latency_minus_estimator_ms": {
-            "median": _minus(statistics.median(r.latency_ms) if r.latency_ms else math.nan,
-                             r.estimator_ms_median),
+            "median": _minus(
+                statistics.median(r.latency_ms) if r.latency_ms else math.nan, r.estimator_ms_median
+            ),
             "p99": _minus(_percentile(r.latency_ms, 0.99), r.estimator_ms_p99),
         },
         "pipeline_ms": {"median": r.pipeline_ms_median, "p99": r.pipeline_ms_p99},
         "truth_path_m": round(r.path_m, 3),
         "final_error_m": round(r.final_error_m, 3),
         "final_error_percent_of_path": round(100.0 * r.final_error_m / r.path_m, 1)
-        if r.path_m and r.path_m > 0 else None,
+        if r.path_m and r.path_m > 0
+        else None,
         "heading_error_deg": round(r.heading_error_deg, 2),
     }
     if as_json:
@@ -381,18 +404,29 @@ def print_result(r: Result, *, as_json: bool) -> None:
     lat = figures["latency_ms"]
     assert isinstance(lat, dict)
     print(f"== {r.case}: {r.poses} poses")
-    print(f"  latency last byte → pose at subscriber: median {lat['median']} ms, "
-          f"p99 {lat['p99']} ms, max {lat['max']} ms (n={lat['n']})")
-    print(f"  daemon CPU {figures['cpu_percent_of_one_core']} % of one core, "
-          f"RSS {figures['rss_mb']} MB (peak {figures['peak_rss_mb']} MB)")
-    print(f"  inside the daemon (scan handed over → pose sent): median {r.pipeline_ms_median} ms, "
-          f"p99 {r.pipeline_ms_p99} ms; estimator alone: median {r.estimator_ms_median} ms")
+    print(
+        f"  latency last byte → pose at subscriber: median {lat['median']} ms, "
+        f"p99 {lat['p99']} ms, max {lat['max']} ms (n={lat['n']})"
+    )
+    print(
+        f"  daemon CPU {figures['cpu_percent_of_one_core']} % of one core, "
+        f"RSS {figures['rss_mb']} MB (peak {figures['peak_rss_mb']} MB)"
+    )
+    print(
+        f"  inside the daemon (scan handed over → pose sent): median {r.pipeline_ms_median} ms, "
+        f"p99 {r.pipeline_ms_p99} ms; estimator alone: median {r.estimator_ms_median} ms"
+    )
     outside = figures["latency_minus_estimator_ms"]
     assert isinstance(outside, dict)
-    print(f"  the daemon's own path (latency minus estimator time): median − estimator median "
-          f"{outside['median']} ms, p99 − estimator p99 {outside['p99']} ms "
-          f"(estimator p99 {r.estimator_ms_p99} ms)")
+    print(
+        f"  the daemon's own path (latency minus estimator time): median − estimator median "
+        f"{outside['median']} ms, p99 − estimator p99 {outside['p99']} ms "
+        f"(estimator p99 {r.estimator_ms_p99} ms)"
+    )
     print(f"  scans {r.scans}, dropped by the latest-only slot {r.dropped}")
-    print(f"  pose error vs truth over {figures['truth_path_m']} m of path: "
-          f"{figures['final_error_m']} m ({figures['final_error_percent_of_path']} %), "
-          f"heading {figures['heading_error_deg']}°", flush=True)
+    print(
+        f"  pose error vs truth over {figures['truth_path_m']} m of path: "
+        f"{figures['final_error_m']} m ({figures['final_error_percent_of_path']} %), "
+        f"heading {figures['heading_error_deg']}°",
+        flush=True,
+    )

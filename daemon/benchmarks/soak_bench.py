@@ -190,8 +190,14 @@ def _rss_mb(pid: int) -> float:
     return math.nan
 
 
-def run_soak(n_scans: int, *, distinct: int = 200, warmup: float = 0.1,
-             sample_s: float = 0.5, timeout_s: float = 3600.0) -> SoakResult:
+def run_soak(
+    n_scans: int,
+    *,
+    distinct: int = 200,
+    warmup: float = 0.1,
+    sample_s: float = 0.5,
+    timeout_s: float = 3600.0,
+) -> SoakResult:
     """Run the daemon on the soak device until `n_scans` revolutions are through; measure it.
 
     Raises:
@@ -239,7 +245,8 @@ def run_soak(n_scans: int, *, distinct: int = 200, warmup: float = 0.1,
         with log_path.open("wb") as log:
             proc = subprocess.Popen(
                 [sys.executable, "-m", "daemon", "run", "--config", str(config)],
-                stdout=log, stderr=subprocess.STDOUT,
+                stdout=log,
+                stderr=subprocess.STDOUT,
             )
         session = None
         try:
@@ -251,8 +258,9 @@ def run_soak(n_scans: int, *, distinct: int = 200, warmup: float = 0.1,
                     session = zenoh.open(cfg)
                 except zenoh.ZError:
                     if time.monotonic() > deadline or proc.poll() is not None:
-                        raise RuntimeError("the daemon did not come up:\n"
-                                           + log_path.read_text()[-2000:]) from None
+                        raise RuntimeError(
+                            "the daemon did not come up:\n" + log_path.read_text()[-2000:]
+                        ) from None
                     time.sleep(0.1)
             sub = session.declare_subscriber("robots/soak/lidarloc/*", on_sample)
             while not device.streaming:  # the driver's start-up dialogue
@@ -289,11 +297,20 @@ def run_soak(n_scans: int, *, distinct: int = 200, warmup: float = 0.1,
     with lock:
         poses_received, bad, first_seq = received["poses"], received["bad"], received["first_seq"]
     return SoakResult(
-        scans_sent=device.sent, elapsed_s=elapsed_s, scans_assembled=c.scans,
-        superseded=c.dropped, poses_published=c.poses, poses_received=poses_received,
-        not_updated=c.not_updated, bad_payloads=bad, frames_bad=c.bad_checksum + c.resyncs,
-        device_opens=c.device_opens, rss_samples=samples, warmup_scans=int(warmup * n_scans),
-        before_subscribed=max(first_seq, 0), estimator_ms_median=final.estimator_ms_median,
+        scans_sent=device.sent,
+        elapsed_s=elapsed_s,
+        scans_assembled=c.scans,
+        superseded=c.dropped,
+        poses_published=c.poses,
+        poses_received=poses_received,
+        not_updated=c.not_updated,
+        bad_payloads=bad,
+        frames_bad=c.bad_checksum + c.resyncs,
+        device_opens=c.device_opens,
+        rss_samples=samples,
+        warmup_scans=int(warmup * n_scans),
+        before_subscribed=max(first_seq, 0),
+        estimator_ms_median=final.estimator_ms_median,
     )
 
 
@@ -318,12 +335,17 @@ def _drain(pid: int, session: Any, key: str, codec: Any) -> float:
 
 
 def main(argv: list[str]) -> int:
-    parser = argparse.ArgumentParser(prog="lidarloc bench soak",
-                                     description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(
+        prog="lidarloc bench soak", description=__doc__.splitlines()[0]
+    )
     parser.add_argument("--scans", type=int, default=100_000, help="revolutions to push through")
     parser.add_argument("--distinct", type=int, default=200, help="distinct revolutions rendered")
-    parser.add_argument("--warmup", type=float, default=0.1,
-                        help="fraction of the scans before memory growth is measured")
+    parser.add_argument(
+        "--warmup",
+        type=float,
+        default=0.1,
+        help="fraction of the scans before memory growth is measured",
+    )
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     args = parser.parse_args(argv)
     if args.scans < 1 or args.distinct < 2 or not 0.0 <= args.warmup < 1.0:
@@ -335,20 +357,32 @@ def main(argv: list[str]) -> int:
         return 0
     t, c = figures["throughput"], figures["counts"]
     d, m = figures["drops_beyond_policy"], figures["rss_mb"]
-    print(f"soak: {result.scans_sent} revolutions (RPLIDAR standard mode, 360 beams) through the "
-          f"daemon in {figures['elapsed_s']} s")
-    print(f"  throughput: {t['scans_assembled_per_s']} scans/s assembled, "
-          f"{t['poses_published_per_s']} poses/s published, {t['poses_received_per_s']} received "
-          f"(estimator median {t['estimator_ms_median']} ms/scan)")
-    print(f"  superseded (latest-only policy): {c['superseded_latest_only']}; "
-          f"drops beyond the policy: {d['total']} (before assembly {d['lost_before_assembly']}, "
-          f"in the daemon {d['lost_in_daemon']}, in transport {d['lost_in_transport']})")
-    print(f"  bad frames {c['bad_frames']}, device opens {c['device_opens']}, "
-          f"non-finite or undecodable payloads {c['bad_payloads']}")
-    print(f"  RSS: {m['after_warmup']} MB after warm-up, {m['final']} MB at the end "
-          f"(max {m['max']}): growth {m['growth_after_warmup']} MB (aim ≤ {GROWTH_AIM_MB} MB)")
-    print("  RSS over time:  " + "  ".join(
-        f"{s['scans']}:{s['rss_mb']}" for s in figures["rss_over_time"]))
+    print(
+        f"soak: {result.scans_sent} revolutions (RPLIDAR standard mode, 360 beams) through the "
+        f"daemon in {figures['elapsed_s']} s"
+    )
+    print(
+        f"  throughput: {t['scans_assembled_per_s']} scans/s assembled, "
+        f"{t['poses_published_per_s']} poses/s published, {t['poses_received_per_s']} received "
+        f"(estimator median {t['estimator_ms_median']} ms/scan)"
+    )
+    print(
+        f"  superseded (latest-only policy): {c['superseded_latest_only']}; "
+        f"drops beyond the policy: {d['total']} (before assembly {d['lost_before_assembly']}, "
+        f"in the daemon {d['lost_in_daemon']}, in transport {d['lost_in_transport']})"
+    )
+    print(
+        f"  bad frames {c['bad_frames']}, device opens {c['device_opens']}, "
+        f"non-finite or undecodable payloads {c['bad_payloads']}"
+    )
+    print(
+        f"  RSS: {m['after_warmup']} MB after warm-up, {m['final']} MB at the end "
+        f"(max {m['max']}): growth {m['growth_after_warmup']} MB (aim ≤ {GROWTH_AIM_MB} MB)"
+    )
+    print(
+        "  RSS over time:  "
+        + "  ".join(f"{s['scans']}:{s['rss_mb']}" for s in figures["rss_over_time"])
+    )
     return 0
 
 

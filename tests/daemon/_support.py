@@ -77,14 +77,21 @@ def query(session: zenoh.Session, key: str, payload: bytes | None = None) -> lis
     replies = []
     for reply in session.get(key, payload=payload, timeout=5.0):
         sample = reply.ok if reply.ok is not None else reply.err
-        replies.append((reply.ok is not None, CODEC.decode(sample.payload.to_bytes(),
-                                                           str(sample.encoding))))
+        replies.append(
+            (reply.ok is not None, CODEC.decode(sample.payload.to_bytes(), str(sample.encoding)))
+        )
     return replies
 
 
 def daemon_config(
-    robot: str, listen_port: int | None, *, port: str | None = None, extra: str = "",
-    mode: str = "peer", connect: tuple[str, ...] = (), encoding: str = "json",
+    robot: str,
+    listen_port: int | None,
+    *,
+    port: str | None = None,
+    extra: str = "",
+    mode: str = "peer",
+    connect: tuple[str, ...] = (),
+    encoding: str = "json",
 ) -> str:
     """A TOML configuration: the embedded sim unless `port` (an RPLIDAR path) is given."""
     listen = [f"tcp/127.0.0.1:{listen_port}"] if listen_port else []
@@ -115,7 +122,10 @@ class DaemonProcess:
         environment.update(env or {})
         self.proc = subprocess.Popen(
             [sys.executable, "-m", "daemon", "run", "--config", str(self.config_path)],
-            cwd=ROOT, stdout=self._log, stderr=subprocess.STDOUT, env=environment,
+            cwd=ROOT,
+            stdout=self._log,
+            stderr=subprocess.STDOUT,
+            env=environment,
         )
 
     def logs(self) -> str:

@@ -92,7 +92,10 @@ class TestCommandLine:
     def run(self, *args: str) -> subprocess.CompletedProcess[str]:
         return subprocess.run(
             [sys.executable, "-m", "daemon", "run", *args],
-            cwd=ROOT, capture_output=True, text=True, timeout=30,
+            cwd=ROOT,
+            capture_output=True,
+            text=True,
+            timeout=30,
         )
 
     def test_unknown_key_exits_78_with_one_line(self, tmp_path: Path) -> None:

@@ -129,7 +129,7 @@ class TestStream:
         """Status arrives at ~1 Hz; a query answers it at once; the counters move."""
         since = time.monotonic()
         poll(lambda: len(rig.collector.messages(Status, since)) >= 2, timeout_s=5.0)
-        (ok, status), = query(rig.client, KEYS.status)
+        ((ok, status),) = query(rig.client, KEYS.status)
         assert ok and isinstance(status, Status)
         assert status.state == "ok"
         assert status.scan_rate_hz == pytest.approx(10.0, rel=0.25)  # a loaded 2-core CI box
@@ -139,7 +139,7 @@ class TestStream:
 
     def test_pose_is_queryable(self, rig: Rig) -> None:
         """A get on the pose key answers the latest pose."""
-        (ok, pose), = query(rig.client, KEYS.pose)
+        ((ok, pose),) = query(rig.client, KEYS.pose)
         assert ok and isinstance(pose, Pose) and pose.robot == "r1"
 
     def test_zenoh_cli_decodes_a_pose(self, rig: Rig) -> None:
@@ -148,10 +148,25 @@ class TestStream:
         if cli is None:
             pytest.skip("the zenoh CLI (zenoh-cli, a test dependency) is not installed")
         out = subprocess.run(
-            ["timeout", "20", cli, "--config", str(ROOT / "deploy/zenoh/cli-client.json5"),
-             "--cfg", f'connect/endpoints:["{rig.endpoint}"]',
-             "get", "-s", KEYS.pose, "--decoder", "json", "--line", "{value}"],
-            capture_output=True, text=True, timeout=30,
+            [
+                "timeout",
+                "20",
+                cli,
+                "--config",
+                str(ROOT / "deploy/zenoh/cli-client.json5"),
+                "--cfg",
+                f'connect/endpoints:["{rig.endpoint}"]',
+                "get",
+                "-s",
+                KEYS.pose,
+                "--decoder",
+                "json",
+                "--line",
+                "{value}",
+            ],
+            capture_output=True,
+            text=True,
+            timeout=30,
         )
         assert out.returncode == 0, out.stderr
         line = next(line for line in out.stdout.splitlines() if line.strip().startswith("{"))
@@ -162,7 +177,7 @@ class TestStream:
 class TestSetPose:
     def test_set_pose_moves_the_pose(self, rig: Rig) -> None:
         """After set_pose the next pose is there (flagged discontinuity); poses go on from it."""
-        (ok, reply), = query(rig.client, KEYS.set_pose, b'{"x": 10.0, "y": -3.0, "theta": 7.0}')
+        ((ok, reply),) = query(rig.client, KEYS.set_pose, b'{"x": 10.0, "y": -3.0, "theta": 7.0}')
         assert ok and isinstance(reply, SetPoseReply)
         assert reply.theta == pytest.approx(math.remainder(7.0, math.tau))
         since = time.monotonic()
@@ -189,7 +204,7 @@ class TestSetPose:
     def test_bad_payload_gets_an_error_and_changes_nothing(self, rig: Rig, payload: bytes) -> None:
         """A bad set_pose request gets one error reply and the pose stream does not jump."""
         before = rig.collector.messages(Pose)[-1]
-        (ok, reply), = query(rig.client, KEYS.set_pose, payload)
+        ((ok, reply),) = query(rig.client, KEYS.set_pose, payload)
         assert not ok and isinstance(reply, ErrorReply) and reply.error
         since = time.monotonic()
         poll(lambda: len(rig.collector.messages(Pose, since)) >= 3, timeout_s=5.0)
@@ -207,25 +222,30 @@ class TestDevice:
         rig.fake.unplug()
         unplugged = time.monotonic()
         no_device = poll(
-            lambda: next((s for s in rig.collector.messages(Status, unplugged)
-                          if s.state == "no_device"), None),
+            lambda: next(
+                (s for s in rig.collector.messages(Status, unplugged) if s.state == "no_device"),
+                None,
+            ),
             timeout_s=3.0,
         )
         assert no_device.last_error
         assert time.monotonic() - unplugged < 1.5
         time.sleep(1.0)  # stay unplugged over a few reconnect attempts
-        (ok, status), = query(rig.client, KEYS.status)
+        ((ok, status),) = query(rig.client, KEYS.status)
         assert ok and status.state == "no_device" and status.counters.device_errors >= 1
 
         rig.fake.replug()
         replugged = time.monotonic()
-        first = poll(lambda: next(iter(rig.collector.messages(Pose, replugged)), None),
-                     timeout_s=5.0)
+        first = poll(
+            lambda: next(iter(rig.collector.messages(Pose, replugged)), None), timeout_s=5.0
+        )
         assert first.discontinuity
         assert time.monotonic() - replugged < 2.0
-        poll(lambda: any(ok and m.state == "ok" for ok, m in query(rig.client, KEYS.status)),
-             timeout_s=3.0)
-        (_, status), = query(rig.client, KEYS.status)
+        poll(
+            lambda: any(ok and m.state == "ok" for ok, m in query(rig.client, KEYS.status)),
+            timeout_s=3.0,
+        )
+        ((_, status),) = query(rig.client, KEYS.status)
         assert status.counters.device_opens >= 2
         assert open_fds(pid) == fds_before
         assert thread_count(pid) == threads_before

@@ -24,14 +24,28 @@ def test_echo_prints_decoded_msgpack_messages(tmp_path: Path) -> None:
     try:
         session = client_session(endpoint)
         poll(lambda: any(ok for ok, _ in query(session, robot_keys("m1").pose)), timeout_s=20.0)
-        (ok, pose), = query(session, robot_keys("m1").pose)
+        ((ok, pose),) = query(session, robot_keys("m1").pose)
         assert ok and isinstance(pose, Pose)
         session.close()
 
         out = subprocess.run(
-            [sys.executable, "-m", "daemon", "echo", "--connect", endpoint, "--count", "5",
-             "--timeout", "10", "robots/*/lidarloc/**"],
-            cwd=ROOT, capture_output=True, text=True, timeout=30,
+            [
+                sys.executable,
+                "-m",
+                "daemon",
+                "echo",
+                "--connect",
+                endpoint,
+                "--count",
+                "5",
+                "--timeout",
+                "10",
+                "robots/*/lidarloc/**",
+            ],
+            cwd=ROOT,
+            capture_output=True,
+            text=True,
+            timeout=30,
         )
         assert out.returncode == 0, out.stderr
         lines = [json.loads(line) for line in out.stdout.splitlines()]
@@ -45,10 +59,25 @@ def test_echo_prints_decoded_msgpack_messages(tmp_path: Path) -> None:
         cli = shutil.which("zenoh", path=str(Path(ROOT, ".venv", "bin"))) or shutil.which("zenoh")
         if cli is not None:
             got = subprocess.run(
-                ["timeout", "20", cli, "--config", str(ROOT / "deploy/zenoh/cli-client.json5"),
-                 "--cfg", f'connect/endpoints:["{endpoint}"]',
-                 "get", "-s", robot_keys("m1").pose, "--decoder", "msgpack", "--line", "{value}"],
-                capture_output=True, text=True, timeout=30,
+                [
+                    "timeout",
+                    "20",
+                    cli,
+                    "--config",
+                    str(ROOT / "deploy/zenoh/cli-client.json5"),
+                    "--cfg",
+                    f'connect/endpoints:["{endpoint}"]',
+                    "get",
+                    "-s",
+                    robot_keys("m1").pose,
+                    "--decoder",
+                    "msgpack",
+                    "--line",
+                    "{value}",
+                ],
+                capture_output=True,
+                text=True,
+                timeout=30,
             )
             assert got.returncode == 0, got.stderr
             line = next(x for x in got.stdout.splitlines() if x.strip().startswith("{"))
@@ -62,9 +91,21 @@ def test_echo_times_out_cleanly_when_nothing_comes(args: list[str]) -> None:
     """With --timeout and no daemon, echo exits 1 with one line on stderr (not a traceback)."""
     port = free_port()
     out = subprocess.run(
-        [sys.executable, "-m", "daemon", "echo", "--connect", f"tcp/127.0.0.1:{port}",
-         "--timeout", "1", *args],
-        cwd=ROOT, capture_output=True, text=True, timeout=30,
+        [
+            sys.executable,
+            "-m",
+            "daemon",
+            "echo",
+            "--connect",
+            f"tcp/127.0.0.1:{port}",
+            "--timeout",
+            "1",
+            *args,
+        ],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=30,
     )
     assert out.returncode == 1
     assert len(out.stderr.strip().splitlines()) == 1

@@ -23,12 +23,17 @@ def test_monitor_sees_both_robots_through_the_router(tmp_path: Path) -> None:
     """One wildcard subscription gets poses of r1 and r2; liveliness shows both, then one."""
     port = free_port()
     router_endpoint = f"tcp/127.0.0.1:{port}"
-    router = zenoh.open(zenoh.Config.from_json5(json.dumps(
-        loopback_defaults("router", listen=[router_endpoint]))))
+    router = zenoh.open(
+        zenoh.Config.from_json5(json.dumps(loopback_defaults("router", listen=[router_endpoint])))
+    )
     daemons = {
-        robot: DaemonProcess(tmp_path, robot, daemon_config(
-            robot, None, mode="client", connect=(router_endpoint,),
-            extra=f"[sim]\nseed = {i}\n"))
+        robot: DaemonProcess(
+            tmp_path,
+            robot,
+            daemon_config(
+                robot, None, mode="client", connect=(router_endpoint,), extra=f"[sim]\nseed = {i}\n"
+            ),
+        )
         for i, robot in enumerate(("r1", "r2"))
     }
     try:
@@ -45,11 +50,13 @@ def test_monitor_sees_both_robots_through_the_router(tmp_path: Path) -> None:
             return {m.robot for m in collector.messages(Pose)}
 
         poll(lambda: robots_with_poses() == {"r1", "r2"}, timeout_s=30.0)
-        poll(lambda: alive == {robot_keys("r1").alive: True, robot_keys("r2").alive: True},
-             timeout_s=10.0)
+        poll(
+            lambda: alive == {robot_keys("r1").alive: True, robot_keys("r2").alive: True},
+            timeout_s=10.0,
+        )
         keys = {robot_of(k) for k, _, _ in collector.items()}
         assert keys == {"r1", "r2"}
-        (ok, status), = query(monitor, robot_keys("r2").status)
+        ((ok, status),) = query(monitor, robot_keys("r2").status)
         assert ok and isinstance(status, Status) and status.robot == "r2"
 
         assert daemons["r1"].stop() == 0

@@ -24,8 +24,9 @@ class LivelinessWatch:
         self.sub = session.liveliness().declare_subscriber(keyexpr, self._on, history=True)
 
     def _on(self, sample: zenoh.Sample) -> None:
-        self.events.append((str(sample.key_expr), sample.kind == zenoh.SampleKind.PUT,
-                            time.monotonic()))
+        self.events.append(
+            (str(sample.key_expr), sample.kind == zenoh.SampleKind.PUT, time.monotonic())
+        )
 
     def alive(self) -> bool:
         return bool(self.events) and self.events[-1][1]

@@ -49,9 +49,14 @@ def test_watchdog_pings_stop_while_the_worker_hangs(tmp_path: Path) -> None:
     hung (test hook); pings again once it recovers; STOPPING on SIGTERM."""
     notify = NotifySocket(tmp_path / "notify")
     daemon = DaemonProcess(
-        tmp_path, "wd", daemon_config("wd", free_port(), extra="[daemon]\nstall_s = 1.0\n"),
-        env={"NOTIFY_SOCKET": str(tmp_path / "notify"), "WATCHDOG_USEC": "1000000",
-             "LIDARLOC_TEST_HOOKS": "1"},
+        tmp_path,
+        "wd",
+        daemon_config("wd", free_port(), extra="[daemon]\nstall_s = 1.0\n"),
+        env={
+            "NOTIFY_SOCKET": str(tmp_path / "notify"),
+            "WATCHDOG_USEC": "1000000",
+            "LIDARLOC_TEST_HOOKS": "1",
+        },
     )
     try:
         poll(lambda: notify.has("READY=1"), timeout_s=20.0)

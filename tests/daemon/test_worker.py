@@ -69,8 +69,9 @@ def run_worker(
     """Feed `items` one by one through a real worker thread and wait until each is handled."""
     stop = threading.Event()
     slot: LatestSlot[Scan] = LatestSlot()
-    worker = Worker("t", estimator, slot, MountTransform(mount),
-                    lambda p, c: published.append((p, c)), stop)
+    worker = Worker(
+        "t", estimator, slot, MountTransform(mount), lambda p, c: published.append((p, c)), stop
+    )
     for pose in before or []:
         worker.request_set_pose(pose)
     thread = threading.Thread(target=worker.run)
@@ -105,16 +106,20 @@ class TestWorker:
 
     def test_an_exception_costs_one_pose(self, published: list[tuple[Pose, Corners]]) -> None:
         """An estimator exception on one scan is counted; the stream goes on, flagged once."""
-        worker = run_worker(ScriptedEstimator(raise_at={1}), published,
-                            [(scan(i), False) for i in range(4)])
+        worker = run_worker(
+            ScriptedEstimator(raise_at={1}), published, [(scan(i), False) for i in range(4)]
+        )
         assert [p.scan_seq for p, _ in published] == [0, 2, 3]
         assert [p.discontinuity for p, _ in published] == [False, True, False]
         assert worker.errors == 1 and "boom" in worker.last_error
 
     def test_gap_restarts_from_the_last_pose(self, published: list[tuple[Pose, Corners]]) -> None:
         """After a device gap the pose continues from where it was, flagged discontinuity."""
-        run_worker(ScriptedEstimator(), published,
-                   [(scan(0), False), (scan(1), False), (scan(2), True), (scan(3), False)])
+        run_worker(
+            ScriptedEstimator(),
+            published,
+            [(scan(0), False), (scan(1), False), (scan(2), True), (scan(3), False)],
+        )
         poses = [p for p, _ in published]
         assert [p.discontinuity for p in poses] == [False, False, True, False]
         assert poses[2].x == pytest.approx(poses[1].x)  # continues, no jump
@@ -123,8 +128,13 @@ class TestWorker:
     def test_set_pose_with_a_mount(self, published: list[tuple[Pose, Corners]]) -> None:
         """set_pose puts the robot (not the laser) at the pose, whatever the mount."""
         target = Pose2(5.0, -2.0, 1.0)
-        run_worker(ScriptedEstimator(), published, [(scan(0), False)],
-                   mount=Pose2(0.3, 0.1, math.pi), before=[target])
+        run_worker(
+            ScriptedEstimator(),
+            published,
+            [(scan(0), False)],
+            mount=Pose2(0.3, 0.1, math.pi),
+            before=[target],
+        )
         pose = published[0][0]
         assert (pose.x, pose.y, pose.theta) == pytest.approx((5.0, -2.0, 1.0))
         assert pose.discontinuity

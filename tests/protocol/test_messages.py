@@ -28,19 +28,41 @@ from protocol.messages import MESSAGE_TYPES
 
 EXAMPLES: list[Message] = [
     Pose(
-        robot="r1", seq=7, stamp_ns=1_700_000_000_123_456_789, x=1.5, y=-2.25, theta=math.pi,
-        vx=0.5, vy=-0.01, omega=0.2, covariance=[1e-4, 0, 0, 0, 1e-4, 0, 0, 0, 1e-5],
-        corners_seen=9, corners_matched=7, residual_m=0.01, degenerate=True, updated=False,
+        robot="r1",
+        seq=7,
+        stamp_ns=1_700_000_000_123_456_789,
+        x=1.5,
+        y=-2.25,
+        theta=math.pi,
+        vx=0.5,
+        vy=-0.01,
+        omega=0.2,
+        covariance=[1e-4, 0, 0, 0, 1e-4, 0, 0, 0, 1e-5],
+        corners_seen=9,
+        corners_matched=7,
+        residual_m=0.01,
+        degenerate=True,
+        updated=False,
         discontinuity=True,
     ),
     Corners(
-        robot="r1", seq=7, stamp_ns=3,
+        robot="r1",
+        seq=7,
+        stamp_ns=3,
         corners=[Corner(x=1.0, y=2.0, angle=1.57, matched=True), Corner(x=-3, y=0.5, angle=0.7)],
     ),
     Status(
-        robot="r1", stamp_ns=5, state="no_device", device="rplidar:/dev/lidar", scan_rate_hz=9.9,
-        estimator_ms_median=0.4, estimator_ms_p99=1.2, uptime_s=12.5, version="0.1.0",
-        last_error="device vanished", counters=Counters(frames_good=10, bad_checksum=1, dropped=2),
+        robot="r1",
+        stamp_ns=5,
+        state="no_device",
+        device="rplidar:/dev/lidar",
+        scan_rate_hz=9.9,
+        estimator_ms_median=0.4,
+        estimator_ms_p99=1.2,
+        uptime_s=12.5,
+        version="0.1.0",
+        last_error="device vanished",
+        counters=Counters(frames_good=10, bad_checksum=1, dropped=2),
         device_info={"model": "A1", "firmware": "1.29"},
     ),
     SetPoseRequest(x=1.0, y=2.0, theta=-0.5),
@@ -109,8 +131,10 @@ class TestSchemaEvolution:
 
         wire = "json" if dec is msgspec.json.decode else "msgpack"
         data = Codec(wire).encode(EXAMPLES[0])  # type: ignore[arg-type]
-        old = msgspec.json.decode(data, type=OldPose) if wire == "json" else msgspec.msgpack.decode(
-            data, type=OldPose
+        old = (
+            msgspec.json.decode(data, type=OldPose)
+            if wire == "json"
+            else msgspec.msgpack.decode(data, type=OldPose)
         )
         assert (old.robot, old.x, old.y, old.theta) == ("r1", 1.5, -2.25, math.pi)
 

@@ -56,8 +56,16 @@ class Rig:
     keys: RobotKeys
 
 
-def start_rig(tmp: Path, robot: str, *, model: str = "rplidar", faults: Faults | None = None,
-              start_fake: bool = True, env: dict[str, str] | None = None, extra: str = "") -> Rig:
+def start_rig(
+    tmp: Path,
+    robot: str,
+    *,
+    model: str = "rplidar",
+    faults: Faults | None = None,
+    start_fake: bool = True,
+    env: dict[str, str] | None = None,
+    extra: str = "",
+) -> Rig:
     """Start a fake `model` at `tmp/lidar` (unless `start_fake` is False), the daemon, a watcher."""
     link = tmp / "lidar"
     fake = make_fake(model, link=link, history=64, faults=faults)

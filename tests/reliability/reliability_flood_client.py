@@ -37,8 +37,9 @@ def main(argv: list[str]) -> int:
     seconds, n_huge = float(argv[3]), int(argv[4])
     base = f"robots/{robot}/lidarloc"
     keys = [f"{base}/pose", f"{base}/status", f"{base}/cmd/set_pose"]
-    session = zenoh.open(zenoh.Config.from_json5(json.dumps(
-        loopback_defaults("client", connect=[endpoint]))))
+    session = zenoh.open(
+        zenoh.Config.from_json5(json.dumps(loopback_defaults("client", connect=[endpoint])))
+    )
     results: dict[str, dict[str, int]] = {}
     started = time.monotonic()
     queries = 0

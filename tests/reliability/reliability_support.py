@@ -150,15 +150,17 @@ class Watch:
         self.sub.undeclare()  # type: ignore[no-untyped-call]
 
 
-def query(session: zenoh.Session, key: str, payload: bytes | None = None,
-          timeout_s: float = 5.0) -> list[tuple[bool, Any]]:
+def query(
+    session: zenoh.Session, key: str, payload: bytes | None = None, timeout_s: float = 5.0
+) -> list[tuple[bool, Any]]:
     """A get: each reply as (ok, decoded message)."""
     replies = []
     for reply in session.get(key, payload=payload, timeout=timeout_s):
         sample = reply.ok if reply.ok is not None else reply.err
         assert sample is not None
-        replies.append((reply.ok is not None,
-                        CODEC.decode(sample.payload.to_bytes(), str(sample.encoding))))
+        replies.append(
+            (reply.ok is not None, CODEC.decode(sample.payload.to_bytes(), str(sample.encoding)))
+        )
     return replies
 
 
@@ -170,26 +172,43 @@ def status_now(session: zenoh.Session, key: str) -> Status:
     return status
 
 
-def daemon_toml(robot: str, *, port: str | None, model: str = "rplidar", listen: Iterable[str] = (),
-                connect: Iterable[str] = (), mode: str = "peer", extra: str = "") -> str:
+def daemon_toml(
+    robot: str,
+    *,
+    port: str | None,
+    model: str = "rplidar",
+    listen: Iterable[str] = (),
+    connect: Iterable[str] = (),
+    mode: str = "peer",
+    extra: str = "",
+) -> str:
     """A daemon configuration: a `model` lidar at `port` (a path), or the embedded sim if None."""
-    lidar = (f'[lidar]\nmodel = "{model}"\nport = "{port}"\nbaud = 0' if port
-             else '[lidar]\nmodel = "sim"')
-    return "\n".join([
-        f'[robot]\nid = "{robot}"',
-        lidar,
-        f'[zenoh]\nmode = "{mode}"\nlisten = {json.dumps(list(listen))}\n'
-        f"connect = {json.dumps(list(connect))}",
-        '[log]\nformat = "json"\nlevel = "info"',
-        extra,
-    ]) + "\n"
+    lidar = (
+        f'[lidar]\nmodel = "{model}"\nport = "{port}"\nbaud = 0'
+        if port
+        else '[lidar]\nmodel = "sim"'
+    )
+    return (
+        "\n".join(
+            [
+                f'[robot]\nid = "{robot}"',
+                lidar,
+                f'[zenoh]\nmode = "{mode}"\nlisten = {json.dumps(list(listen))}\n'
+                f"connect = {json.dumps(list(connect))}",
+                '[log]\nformat = "json"\nlevel = "info"',
+                extra,
+            ]
+        )
+        + "\n"
+    )
 
 
 class Daemon:
     """`python -m daemon run --config FILE` as a subprocess; logs in a file; /proc counts."""
 
-    def __init__(self, tmp_path: Path, name: str, config_text: str,
-                 env: dict[str, str] | None = None) -> None:
+    def __init__(
+        self, tmp_path: Path, name: str, config_text: str, env: dict[str, str] | None = None
+    ) -> None:
         self.config_path = tmp_path / f"{name}.toml"
         self.config_path.write_text(config_text)
         self.log_path = tmp_path / f"{name}.log"
@@ -200,7 +219,10 @@ class Daemon:
         full_env.update(env or {})
         self.proc = subprocess.Popen(
             [sys.executable, "-m", "daemon", "run", "--config", str(self.config_path)],
-            cwd=ROOT, stdout=self._log, stderr=subprocess.STDOUT, env=full_env,
+            cwd=ROOT,
+            stdout=self._log,
+            stderr=subprocess.STDOUT,
+            env=full_env,
         )
 
     @property
@@ -247,8 +269,9 @@ class Daemon:
 SERIAL_PORT_FDS = 5
 
 
-def assert_no_leak(daemon: Daemon, before: tuple[int, int], timeout_s: float = 5.0,
-                   extra_fds: int = 0) -> tuple[int, int]:
+def assert_no_leak(
+    daemon: Daemon, before: tuple[int, int], timeout_s: float = 5.0, extra_fds: int = 0
+) -> tuple[int, int]:
     """Wait until the daemon's threads and fds are back within the margins of `before`.
 
     Args:
@@ -256,6 +279,7 @@ def assert_no_leak(daemon: Daemon, before: tuple[int, int], timeout_s: float = 5
 
     Returns the settled counts; fails if they stay above `before` + margin past the deadline.
     """
+
     def settled() -> tuple[int, int] | None:
         now = daemon.counts()
         ok = now[0] <= before[0] + THREAD_MARGIN and now[1] <= before[1] + extra_fds + FD_MARGIN

@@ -39,18 +39,35 @@ def room(x_m: float = 0.0, half_w: float = 4.0, half_h: float = 3.0) -> np.ndarr
 
 
 def good(i: int) -> Scan:
-    return Scan.from_ranges(T0_NS + i * PERIOD_NS, ANGLES, room(0.01 * i), max_range_m=12.0,
-                            time_offsets_s=np.linspace(0.0, 0.099, N))
+    return Scan.from_ranges(
+        T0_NS + i * PERIOD_NS,
+        ANGLES,
+        room(0.01 * i),
+        max_range_m=12.0,
+        time_offsets_s=np.linspace(0.0, 0.099, N),
+    )
 
 
-def raw(ranges: np.ndarray, *, angles: np.ndarray = ANGLES, valid: np.ndarray | None = None,
-        offsets: np.ndarray | None = None, stamp_ns: int = T0_NS + 2 * PERIOD_NS,
-        max_range_m: float = 12.0) -> Scan:
+def raw(
+    ranges: np.ndarray,
+    *,
+    angles: np.ndarray = ANGLES,
+    valid: np.ndarray | None = None,
+    offsets: np.ndarray | None = None,
+    stamp_ns: int = T0_NS + 2 * PERIOD_NS,
+    max_range_m: float = 12.0,
+) -> Scan:
     """A scan built directly, bypassing from_ranges' checks (as a buggy driver might)."""
     ranges = np.asarray(ranges, np.float64)
-    return Scan(stamp_ns, np.asarray(angles, np.float64), ranges,
-                np.ones(ranges.shape, bool) if valid is None else valid, offsets, None,
-                max_range_m)
+    return Scan(
+        stamp_ns,
+        np.asarray(angles, np.float64),
+        ranges,
+        np.ones(ranges.shape, bool) if valid is None else valid,
+        offsets,
+        None,
+        max_range_m,
+    )
 
 
 def one_wall() -> np.ndarray:
@@ -65,35 +82,47 @@ CASES: dict[str, Callable[[], Scan]] = {
     "all-nan": lambda: Scan.from_ranges(T0_NS + 2 * PERIOD_NS, ANGLES, np.full(N, np.nan)),
     "all-inf": lambda: Scan.from_ranges(T0_NS + 2 * PERIOD_NS, ANGLES, np.full(N, np.inf)),
     "nan-flagged-valid": lambda: raw(np.full(N, np.nan)),
-    "inf-and-huge-flagged-valid": lambda: raw(np.where(np.arange(N) % 2, np.inf, 1e300),
-                                              max_range_m=math.inf),
+    "inf-and-huge-flagged-valid": lambda: raw(
+        np.where(np.arange(N) % 2, np.inf, 1e300), max_range_m=math.inf
+    ),
     "all-equal": lambda: Scan.from_ranges(T0_NS + 2 * PERIOD_NS, ANGLES, np.full(N, 3.0)),
     "all-zero": lambda: raw(np.zeros(N)),
     "negative": lambda: raw(-room()),
-    "one-wall": lambda: Scan.from_ranges(T0_NS + 2 * PERIOD_NS, ANGLES, one_wall(),
-                                         max_range_m=12.0),
-    "max-range-everywhere": lambda: Scan.from_ranges(T0_NS + 2 * PERIOD_NS, ANGLES,
-                                                     np.full(N, 12.0), max_range_m=12.0),
+    "one-wall": lambda: Scan.from_ranges(
+        T0_NS + 2 * PERIOD_NS, ANGLES, one_wall(), max_range_m=12.0
+    ),
+    "max-range-everywhere": lambda: Scan.from_ranges(
+        T0_NS + 2 * PERIOD_NS, ANGLES, np.full(N, 12.0), max_range_m=12.0
+    ),
     "single-point": lambda: raw(np.array([2.0]), angles=np.array([0.3])),
     "two-points": lambda: raw(np.array([2.0, 2.0]), angles=np.array([0.3, 0.3])),
     "duplicate-angles": lambda: raw(room(), angles=np.zeros(N)),
-    "unsorted-angles": lambda: raw(room()[::-1],
-                                   angles=np.random.default_rng(1).permutation(ANGLES)),
+    "unsorted-angles": lambda: raw(
+        room()[::-1], angles=np.random.default_rng(1).permutation(ANGLES)
+    ),
     "nan-angles": lambda: raw(room(), angles=np.full(N, np.nan)),
     "huge-angles": lambda: raw(room(), angles=ANGLES + 1e12),
     "nan-beam-times": lambda: raw(room(), offsets=np.full(N, np.nan)),
     "negative-beam-times": lambda: raw(room(), offsets=-np.linspace(0, 5.0, N)),
     "huge-beam-times": lambda: raw(room(), offsets=np.linspace(0, 1e9, N)),
     "wrong-length-valid": lambda: raw(room(), valid=np.ones(N // 2, bool)),
-    "dense": lambda: Scan.from_ranges(T0_NS + 2 * PERIOD_NS,
-                                      np.linspace(-math.pi, math.pi, 20_000, endpoint=False),
-                                      np.full(20_000, 2.5)),
+    "dense": lambda: Scan.from_ranges(
+        T0_NS + 2 * PERIOD_NS,
+        np.linspace(-math.pi, math.pi, 20_000, endpoint=False),
+        np.full(20_000, 2.5),
+    ),
 }
 
 
 def assert_finite(est: PoseEstimate) -> None:
-    values = [est.pose.x_m, est.pose.y_m, est.pose.theta_rad, *est.velocity,
-              est.residual_m, est.compute_s]
+    values = [
+        est.pose.x_m,
+        est.pose.y_m,
+        est.pose.theta_rad,
+        *est.velocity,
+        est.residual_m,
+        est.compute_s,
+    ]
     assert all(math.isfinite(v) for v in values), est
     assert np.all(np.isfinite(np.asarray(est.covariance))), est.covariance
 
@@ -125,16 +154,26 @@ def test_named_adversarial_scan(mode: str, case: str) -> None:
 
 
 @pytest.mark.parametrize("mode", MODES)
-@pytest.mark.parametrize("gap_ns", [0, -PERIOD_NS, -10**18, 1_000, 86_400 * 10**9],
-                         ids=["same", "backwards", "far-backwards", "1us", "a-day"])
+@pytest.mark.parametrize(
+    "gap_ns",
+    [0, -PERIOD_NS, -(10**18), 1_000, 86_400 * 10**9],
+    ids=["same", "backwards", "far-backwards", "1us", "a-day"],
+)
 def test_adversarial_stamps(mode: str, gap_ns: int) -> None:
     """Stamps repeated, going backwards, microseconds apart, or a day apart: finite estimates."""
     estimator = make_estimator(mode)  # type: ignore[arg-type]
     stamp = T0_NS
     for i in range(8):
         scan = good(i)
-        scan = Scan(stamp, scan.angles_rad, scan.ranges_m, scan.valid, scan.time_offsets_s,
-                    None, scan.max_range_m)
+        scan = Scan(
+            stamp,
+            scan.angles_rad,
+            scan.ranges_m,
+            scan.valid,
+            scan.time_offsets_s,
+            None,
+            scan.max_range_m,
+        )
         assert_finite(estimator.update(scan))
         stamp += gap_ns
 
@@ -154,16 +193,22 @@ def test_fast_replay_stamps_one_nanosecond_apart() -> None:
     estimator = make_estimator("robust")
     for n in range(400):
         rev = revolutions[order[n % len(order)]]
-        scan = Scan.from_ranges(T0_NS + n, rev.angles_rad,
-                                np.where(rev.valid, rev.ranges_m, np.nan), max_range_m=12.0,
-                                time_offsets_s=rev.time_offsets_s)
+        scan = Scan.from_ranges(
+            T0_NS + n,
+            rev.angles_rad,
+            np.where(rev.valid, rev.ranges_m, np.nan),
+            max_range_m=12.0,
+            time_offsets_s=rev.time_offsets_s,
+        )
         assert_finite(estimator.update(scan))
 
 
 ranges_arrays = hnp.arrays(
-    np.float64, st.integers(0, 400),
-    elements=st.one_of(st.floats(allow_nan=True, allow_infinity=True, width=64),
-                       st.floats(0.0, 15.0)),
+    np.float64,
+    st.integers(0, 400),
+    elements=st.one_of(
+        st.floats(allow_nan=True, allow_infinity=True, width=64), st.floats(0.0, 15.0)
+    ),
 )
 
 
@@ -174,8 +219,9 @@ def test_random_scans(mode: str, ranges: np.ndarray, flagged: bool, seed: int) -
     """Random ranges (NaN, inf, huge, any length), angles sorted or random: finite estimates."""
     n = ranges.shape[0]
     rng = np.random.default_rng(seed)
-    angles = np.asarray(np.sort(rng.uniform(-math.pi, math.pi, n)) if seed % 2
-                        else rng.uniform(-10, 10, n))
+    angles = np.asarray(
+        np.sort(rng.uniform(-math.pi, math.pi, n)) if seed % 2 else rng.uniform(-10, 10, n)
+    )
     if flagged:
         bad = raw(ranges, angles=angles)
     else:

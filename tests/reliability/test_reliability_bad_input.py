@@ -39,8 +39,14 @@ SECTIONS = {
     "estimator": ["mode"],
     "zenoh": ["mode", "listen", "connect", "config_file", "encoding"],
     "log": ["level", "format"],
-    "daemon": ["status_period_s", "backoff_min_s", "backoff_max_s", "stall_s", "gap_s",
-               "reopen_after_s"],
+    "daemon": [
+        "status_period_s",
+        "backoff_min_s",
+        "backoff_max_s",
+        "stall_s",
+        "gap_s",
+        "reopen_after_s",
+    ],
 }
 
 scalars = st.one_of(
@@ -52,9 +58,10 @@ scalars = st.one_of(
 )
 values = st.recursive(
     scalars,
-    lambda inner: st.one_of(st.lists(inner, max_size=3),
-                            st.dictionaries(st.sampled_from(["x", "y", "yaw", "z"]), inner,
-                                            max_size=3)),
+    lambda inner: st.one_of(
+        st.lists(inner, max_size=3),
+        st.dictionaries(st.sampled_from(["x", "y", "yaw", "z"]), inner, max_size=3),
+    ),
     max_leaves=6,
 )
 
@@ -125,8 +132,10 @@ class TestConfigFiles:
         assert_config_or_one_line_error(text)
 
     @settings(max_examples=50, deadline=None)
-    @given(st.sampled_from(sorted(SECTIONS)), st.text(alphabet="abcdefghijklmnopqrstuvwxyz_",
-                                                      min_size=1, max_size=12))
+    @given(
+        st.sampled_from(sorted(SECTIONS)),
+        st.text(alphabet="abcdefghijklmnopqrstuvwxyz_", min_size=1, max_size=12),
+    )
     def test_every_unknown_key_is_rejected(self, section: str, key: str) -> None:
         """A key a section does not have is refused, naming it."""
         assume(key not in SECTIONS[section])
@@ -150,8 +159,13 @@ def test_cli_exits_78_with_one_line(tmp_path: Path, name: str) -> None:
     """`lidarloc run --config BAD` exits 78 and prints exactly one line, no traceback."""
     path = tmp_path / f"{name}.toml"
     path.write_bytes(BAD_FILES[name])
-    out = subprocess.run([sys.executable, "-m", "daemon", "run", "--config", str(path)],
-                         cwd=ROOT, capture_output=True, text=True, timeout=60)
+    out = subprocess.run(
+        [sys.executable, "-m", "daemon", "run", "--config", str(path)],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert out.returncode == 78, out.stderr
     assert out.stdout == ""
     lines = out.stderr.strip().splitlines()
@@ -166,8 +180,9 @@ numbers = st.one_of(
     st.integers(min_value=-(10**30), max_value=10**30),
     st.sampled_from([1e308, -1e308, 5e-324, MAX_POSITION_M * 1.01, MAX_THETA_RAD * 1.01]),
 )
-field_values = st.one_of(numbers, st.text(max_size=5), st.none(), st.booleans(),
-                         st.lists(numbers, max_size=2))
+field_values = st.one_of(
+    numbers, st.text(max_size=5), st.none(), st.booleans(), st.lists(numbers, max_size=2)
+)
 
 
 @st.composite
@@ -185,11 +200,16 @@ def set_pose_objects(draw: st.DrawFn) -> dict[str, Any]:
 def encode_object(obj: dict[str, Any], wire: str) -> bytes:
     if wire == "json":
         # msgspec writes nan/inf as null; write them as the tokens a careless client would send
-        text = msgspec.json.encode({k: (str(v) if isinstance(v, float) and not math.isfinite(v)
-                                        else v) for k, v in obj.items()}).decode()
+        text = msgspec.json.encode(
+            {
+                k: (str(v) if isinstance(v, float) and not math.isfinite(v) else v)
+                for k, v in obj.items()
+            }
+        ).decode()
         for token in ("nan", "inf", "-inf"):
-            text = text.replace(f'"{token}"', {"nan": "NaN", "inf": "Infinity",
-                                                "-inf": "-Infinity"}[token])
+            text = text.replace(
+                f'"{token}"', {"nan": "NaN", "inf": "Infinity", "-inf": "-Infinity"}[token]
+            )
         return text.encode()
     return msgspec.msgpack.encode(msgpack_safe(obj))
 
@@ -213,11 +233,15 @@ def oversized(n_bytes: int) -> bytes:
 payloads = st.one_of(
     st.tuples(st.binary(max_size=64), st.sampled_from(["json", "msgpack"])),
     st.tuples(st.text(max_size=64).map(str.encode), st.just("json")),
-    st.builds(lambda o, w: (encode_object(o, w), w), set_pose_objects(),
-              st.sampled_from(["json", "msgpack"])),
+    st.builds(
+        lambda o, w: (encode_object(o, w), w),
+        set_pose_objects(),
+        st.sampled_from(["json", "msgpack"]),
+    ),
     st.tuples(st.integers(5_000, 1 << 20).map(oversized), st.just("json")),
-    st.tuples(st.integers(1, 5000).map(lambda n: b"\xff" * n),
-              st.sampled_from(["json", "msgpack"])),
+    st.tuples(
+        st.integers(1, 5000).map(lambda n: b"\xff" * n), st.sampled_from(["json", "msgpack"])
+    ),
 )
 MIME = {"json": "application/json", "msgpack": "application/msgpack"}
 
@@ -255,12 +279,17 @@ class TestSetPoseAgainstTheDaemon:
         data, wire = payload
         assume(not is_valid(data, wire))
         replies = []
-        for reply in rig.client.get(rig.keys.set_pose, payload=data, encoding=MIME[wire],
-                                    timeout=5.0):
+        for reply in rig.client.get(
+            rig.keys.set_pose, payload=data, encoding=MIME[wire], timeout=5.0
+        ):
             sample = reply.ok if reply.ok is not None else reply.err
             assert sample is not None
-            replies.append((reply.ok is not None,
-                            Codec().decode(sample.payload.to_bytes(), str(sample.encoding))))
+            replies.append(
+                (
+                    reply.ok is not None,
+                    Codec().decode(sample.payload.to_bytes(), str(sample.encoding)),
+                )
+            )
         assert len(replies) == 1
         ok, message = replies[0]
         assert not ok and isinstance(message, ErrorReply) and message.error
@@ -271,6 +300,6 @@ class TestSetPoseAgainstTheDaemon:
         poses = [p.message for p in rig.watch.poses()]
         assert poses and not any(isinstance(p, Pose) and p.discontinuity for p in poses)
         assert status_now(rig.client, rig.keys.status).state == "ok"
-        (ok, pose), = query(rig.client, rig.keys.pose)
+        ((ok, pose),) = query(rig.client, rig.keys.pose)
         assert ok and isinstance(pose, Pose) and math.dist((pose.x, pose.y), (0.0, 0.0)) < 50.0
         assert not rig.watch.bad

@@ -54,16 +54,21 @@ def test_one_percent_corrupted_bytes(tmp_path: Path, model: str, figures: Figure
 
         started = time.monotonic()
         rig.fake.faults = Faults(corrupt_prob=0.01, seed=7)
-        seen = poll(lambda: next((s for s in rig.watch.statuses(started)
-                                  if damage(s.message) > 0), None), timeout_s=3.0)  # type: ignore[arg-type]
+        seen = poll(
+            lambda: next((s for s in rig.watch.statuses(started) if damage(s.message) > 0), None),
+            timeout_s=3.0,
+        )  # type: ignore[arg-type]
         time.sleep(max(0.0, started + CORRUPT_S - time.monotonic()))
         rig.fake.faults = Faults()
         cleaned = time.monotonic()
         during = [p for p in rig.watch.poses(started) if p.t_s < cleaned]
         # Asked, not waited for: a daemon that stayed ok publishes its next status only at the
         # next 1 Hz tick, which would measure the status period rather than the recovery.
-        status1 = poll(lambda: (s if (s := status_now(rig.client, rig.keys.status)).state == "ok"
-                                else None), timeout_s=5.0, interval_s=0.05)
+        status1 = poll(
+            lambda: s if (s := status_now(rig.client, rig.keys.status)).state == "ok" else None,
+            timeout_s=5.0,
+            interval_s=0.05,
+        )
         ok_s = time.monotonic()
         first = poll(lambda: rig.watch.first_pose(cleaned), timeout_s=5.0)
 
@@ -74,8 +79,11 @@ def test_one_percent_corrupted_bytes(tmp_path: Path, model: str, figures: Figure
         if keeps_posing:
             assert len(during) >= 0.4 * rate_hz * CORRUPT_S, len(during)
         else:
-            states = {s.message.state for s in rig.watch.statuses(started + 1.0)  # type: ignore[attr-defined]
-                      if s.t_s < cleaned}
+            states = {
+                s.message.state
+                for s in rig.watch.statuses(started + 1.0)  # type: ignore[attr-defined]
+                if s.t_s < cleaned
+            }
             assert states == {"degraded"}, states
         assert ok_s - cleaned < 1.0
         assert first.t_s - cleaned < 1.0
@@ -83,12 +91,18 @@ def test_one_percent_corrupted_bytes(tmp_path: Path, model: str, figures: Figure
             assert first.message.discontinuity  # type: ignore[attr-defined]  # after the gap
         assert silent_jumps(rig.watch.poses()) == []
         assert_no_leak(rig.daemon, before)
-        figures.add(f"1 % corrupt bytes ({model})", "poses/s during corruption",
-                    len(during) / CORRUPT_S, "Hz")
-        figures.add(f"1 % corrupt bytes ({model})", "status shows damage after start",
-                    seen.t_s - started)
-        figures.add(f"1 % corrupt bytes ({model})", "status ok after corruption ends",
-                    ok_s - cleaned)
+        figures.add(
+            f"1 % corrupt bytes ({model})",
+            "poses/s during corruption",
+            len(during) / CORRUPT_S,
+            "Hz",
+        )
+        figures.add(
+            f"1 % corrupt bytes ({model})", "status shows damage after start", seen.t_s - started
+        )
+        figures.add(
+            f"1 % corrupt bytes ({model})", "status ok after corruption ends", ok_s - cleaned
+        )
     finally:
         logs = rig.daemon.logs()
         rc = stop_rig(rig)

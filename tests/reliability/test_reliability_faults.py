@@ -71,8 +71,9 @@ class TestDeviceFaults:
         for _ in range(5):
             unplugged = time.monotonic()
             rig.fake.unplug()
-            no_device = poll(functools.partial(rig.watch.first_status, "no_device", unplugged),
-                             timeout_s=3.0)
+            no_device = poll(
+                functools.partial(rig.watch.first_status, "no_device", unplugged), timeout_s=3.0
+            )
             to_no_device.append(no_device.t_s - unplugged)
             time.sleep(0.3)  # unplugged over a few reconnect attempts
             replugged = time.monotonic()
@@ -118,7 +119,9 @@ class TestSubscriberFaults:
         dropped_before = status_now(rig.client, rig.keys.status).counters.dropped
         sub = subprocess.Popen(
             [sys.executable, "-c", SLOW_SUBSCRIBER, rig.endpoint, rig.keys.all],
-            cwd=ROOT, stdout=subprocess.PIPE, text=True,
+            cwd=ROOT,
+            stdout=subprocess.PIPE,
+            text=True,
         )
         try:
             assert sub.stdout is not None and sub.stdout.readline().strip() == "subscribed"
@@ -144,11 +147,18 @@ class TestSubscriberFaults:
         assert all(s.message.state == "ok" for s in rig.watch.statuses(since))  # type: ignore[attr-defined]
         assert status.counters.dropped - dropped_before <= 2
         after = assert_no_leak(rig.daemon, before, timeout_s=10.0)
-        figures.add("slow/frozen/killed subscriber", "other subscriber's pose gap p99",
-                    percentile(gaps, 0.99))
+        figures.add(
+            "slow/frozen/killed subscriber",
+            "other subscriber's pose gap p99",
+            percentile(gaps, 0.99),
+        )
         figures.add("slow/frozen/killed subscriber", "other subscriber's pose gap max", max(gaps))
-        figures.add("slow/frozen/killed subscriber", "fds released after kill (count)",
-                    float(after[1] - before[1]), "fd")
+        figures.add(
+            "slow/frozen/killed subscriber",
+            "fds released after kill (count)",
+            float(after[1] - before[1]),
+            "fd",
+        )
 
     def test_stream_never_jumped_silently(self, rig: Rig) -> None:
         """Over the whole module, every jump in the pose stream carries the discontinuity flag."""

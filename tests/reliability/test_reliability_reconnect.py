@@ -63,8 +63,11 @@ def test_device_appearing_after_the_daemon_started(tmp_path: Path, figures: Figu
         assert first.t_s - plugged < 1.0
         assert ok.t_s - plugged < 1.5
         assert_no_leak(rig.daemon, before, extra_fds=SERIAL_PORT_FDS)
-        figures.add("device appears late", "status no_device after first status",
-                    no_device.t_s - first_status.t_s)
+        figures.add(
+            "device appears late",
+            "status no_device after first status",
+            no_device.t_s - first_status.t_s,
+        )
         figures.add("device appears late", "first pose after plug-in", first.t_s - plugged)
     finally:
         logs = rig.daemon.logs()
@@ -73,8 +76,9 @@ def test_device_appearing_after_the_daemon_started(tmp_path: Path, figures: Figu
     assert not rig.watch.bad
 
 
-def test_sigterm_while_reconnecting_to_an_unplugged_device(tmp_path: Path,
-                                                            figures: Figures) -> None:
+def test_sigterm_while_reconnecting_to_an_unplugged_device(
+    tmp_path: Path, figures: Figures
+) -> None:
     """SIGTERM during the reconnect backoff: exit 0 within 2 s."""
     rig = start_rig(tmp_path, "term")
     try:
@@ -113,8 +117,11 @@ def test_sigterm_in_the_middle_of_a_device_handshake(tmp_path: Path, figures: Fi
     """SIGTERM while the driver waits for a device's reply (a mute device): exit 0 within 2 s."""
     link = tmp_path / "lidar"
     with mute_device(link) as master:
-        daemon = Daemon(tmp_path, "mute", daemon_toml("mute", port=str(link),
-                                                      listen=[f"tcp/127.0.0.1:{free_port()}"]))
+        daemon = Daemon(
+            tmp_path,
+            "mute",
+            daemon_toml("mute", port=str(link), listen=[f"tcp/127.0.0.1:{free_port()}"]),
+        )
         try:
             received = b""
             deadline = time.monotonic() + 30.0
@@ -171,8 +178,11 @@ def test_router_restarting(tmp_path: Path, figures: Figures) -> None:
     router = open_router(endpoint)
     fake = make_fake("rplidar", link=tmp_path / "lidar", history=64)
     fake.start()
-    daemon = Daemon(tmp_path, "fleet", daemon_toml("fleet", port=str(tmp_path / "lidar"),
-                                                   mode="client", connect=[endpoint]))
+    daemon = Daemon(
+        tmp_path,
+        "fleet",
+        daemon_toml("fleet", port=str(tmp_path / "lidar"), mode="client", connect=[endpoint]),
+    )
     keys = robot_keys("fleet")
     monitor = client_session(endpoint)
     watch = Watch(monitor, "robots/fleet/lidarloc/*")
@@ -199,8 +209,7 @@ def test_router_restarting(tmp_path: Path, figures: Figures) -> None:
         assert max(status_s) < 1.0, status_s
         assert_no_leak(daemon, before)
         figures.add("router restart ×3", "first pose after router back, max", max(resume_s))
-        figures.add("router restart ×3", "status (ok) seen after router back, max",
-                    max(status_s))
+        figures.add("router restart ×3", "status (ok) seen after router back, max", max(status_s))
     finally:
         watch.close()
         monitor.close()  # type: ignore[no-untyped-call]

@@ -46,7 +46,9 @@ def test_query_flood_and_oversized_payloads(rig: Rig, figures: Figures) -> None:
     since = time.monotonic()
     out = subprocess.run(
         [sys.executable, str(FLOOD), rig.endpoint, "rel", str(N_GETS), str(FLOOD_S), str(N_HUGE)],
-        capture_output=True, text=True, timeout=120,
+        capture_output=True,
+        text=True,
+        timeout=120,
     )
     until = time.monotonic()
     assert out.returncode == 0, out.stderr[-3000:]
@@ -71,18 +73,27 @@ def test_query_flood_and_oversized_payloads(rig: Rig, figures: Figures) -> None:
     assert max(gaps) < 0.5
     assert status.state == "ok"
     assert_no_leak(rig.daemon, before)
-    figures.add("query flood (2 000-query bursts, 3 s)", "queries answered per second",
-                report["queries"] / report["elapsed_s"], "1/s")
-    figures.add("query flood (2 000-query bursts, 3 s)", "pose gap p99 during flood",
-                percentile(gaps, 0.99))
+    figures.add(
+        "query flood (2 000-query bursts, 3 s)",
+        "queries answered per second",
+        report["queries"] / report["elapsed_s"],
+        "1/s",
+    )
+    figures.add(
+        "query flood (2 000-query bursts, 3 s)", "pose gap p99 during flood", percentile(gaps, 0.99)
+    )
     figures.add("query flood (2 000-query bursts, 3 s)", "pose gap max during flood", max(gaps))
-    figures.add("query flood (2 000-query bursts, 3 s)", "scans superseded during flood",
-                float(status.counters.dropped - dropped_before), "scans")
+    figures.add(
+        "query flood (2 000-query bursts, 3 s)",
+        "scans superseded during flood",
+        float(status.counters.dropped - dropped_before),
+        "scans",
+    )
 
 
 def test_daemon_answers_normally_after_the_flood(rig: Rig) -> None:
     """After the flood, a pose query and a bad set_pose are answered as before."""
-    (ok, pose), = query(rig.client, rig.keys.pose)
+    ((ok, pose),) = query(rig.client, rig.keys.pose)
     assert ok and isinstance(pose, Pose)
-    (ok, reply), = query(rig.client, rig.keys.set_pose, b'{"x": 1}')
+    ((ok, reply),) = query(rig.client, rig.keys.set_pose, b'{"x": 1}')
     assert not ok and isinstance(reply, ErrorReply) and "set_pose" in reply.error

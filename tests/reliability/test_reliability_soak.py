@@ -31,6 +31,10 @@ def test_short_soak_loses_nothing_beyond_the_policy(figures: Figures) -> None:
     assert result.bad_payloads == 0
     assert len(result.rss_samples) >= 3
     assert result.growth_mb < GROWTH_BOUND_MB, result.as_dict()["rss_mb"]
-    figures.add("soak 2 000 scans", "scans assembled per second",
-                result.scans_assembled / result.elapsed_s, "1/s")
+    figures.add(
+        "soak 2 000 scans",
+        "scans assembled per second",
+        result.scans_assembled / result.elapsed_s,
+        "1/s",
+    )
     figures.add("soak 2 000 scans", "RSS growth after warm-up", result.growth_mb, "MB")

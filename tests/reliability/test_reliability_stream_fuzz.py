@@ -134,7 +134,7 @@ def record(model: str, tmp: Path) -> Recording:
         fake.stop()
     assert len(scans) >= 6, f"{model}: only {len(scans)} scans recorded"
     capture = read_capture(path)
-    stream = b"".join(r.data for r in capture.records[stream_start(capture):] if r.direction == RX)
+    stream = b"".join(r.data for r in capture.records[stream_start(capture) :] if r.direction == RX)
     return Recording(model, capture, stream)
 
 
@@ -151,8 +151,14 @@ def damage(
     """(start, end, edits, read sizes): a slice of the stream and what to do to it."""
     start = draw(st.integers(0, stream_len // 2))
     end = draw(st.integers(start, stream_len))
-    edits = draw(st.lists(st.tuples(st.integers(0, max(end - start - 1, 0)), st.integers(0, 3),
-                                    st.integers(0, 255)), max_size=40))
+    edits = draw(
+        st.lists(
+            st.tuples(
+                st.integers(0, max(end - start - 1, 0)), st.integers(0, 3), st.integers(0, 255)
+            ),
+            max_size=40,
+        )
+    )
     chunks = draw(st.lists(st.integers(1, 3000), min_size=1, max_size=8))
     return start, end, edits, chunks
 
@@ -169,7 +175,7 @@ def apply(stream: bytes, start: int, end: int, edits: list[tuple[int, int, int]]
         elif op == 2:
             del data[pos]
         else:
-            data[pos:pos + value % 64] = bytes([value]) * (value % 64)  # a run overwritten
+            data[pos : pos + value % 64] = bytes([value]) * (value % 64)  # a run overwritten
     return bytes(data)
 
 
@@ -189,8 +195,9 @@ def check_scan(scan: Scan) -> None:
 @pytest.mark.parametrize("model", MODELS)
 @settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.data_too_large])
 @given(data=st.data())
-def test_damaged_stream_through_the_driver(recordings: dict[str, Recording], model: str,
-                                           data: st.DataObject) -> None:
+def test_damaged_stream_through_the_driver(
+    recordings: dict[str, Recording], model: str, data: st.DataObject
+) -> None:
     """Damaged streams: the driver never raises, its Scans are well formed, estimates finite."""
     rec = recordings[model]
     start, end, edits, chunks = data.draw(damage(len(rec.stream)))

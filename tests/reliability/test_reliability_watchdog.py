@@ -60,8 +60,11 @@ def test_pings_stop_when_the_worker_hangs(tmp_path: Path, figures: Figures) -> N
     """READY=1 first; WATCHDOG=1 every ~1 s while healthy; none from ≤ stall_s after the worker
     hangs (so systemd's 2 s watchdog fires); pings again once it is released; STOPPING=1 at exit."""
     notify = NotifySocket(tmp_path / "notify")
-    env = {"NOTIFY_SOCKET": str(tmp_path / "notify"), "WATCHDOG_USEC": str(int(WATCHDOG_S * 1e6)),
-           "LIDARLOC_TEST_HOOKS": "1"}
+    env = {
+        "NOTIFY_SOCKET": str(tmp_path / "notify"),
+        "WATCHDOG_USEC": str(int(WATCHDOG_S * 1e6)),
+        "LIDARLOC_TEST_HOOKS": "1",
+    }
     rig = start_rig(tmp_path, "wd", env=env, extra=f"[daemon]\nstall_s = {STALL_S}")
     try:
         poll(lambda: rig.watch.first_status("ok", 0.0), timeout_s=30.0)
@@ -76,8 +79,10 @@ def test_pings_stop_when_the_worker_hangs(tmp_path: Path, figures: Figures) -> N
         time.sleep(2 * WATCHDOG_S)  # long enough for systemd to have fired
         released = time.monotonic()
         rig.daemon.signal(signal.SIGUSR2)
-        resumed = poll(lambda: next((t for t in notify.times("WATCHDOG=1") if t > released), None),
-                       timeout_s=5.0)
+        resumed = poll(
+            lambda: next((t for t in notify.times("WATCHDOG=1") if t > released), None),
+            timeout_s=5.0,
+        )
         during = [t for t in notify.times("WATCHDOG=1") if hung < t < released]
         last_s = max([t for t in notify.times("WATCHDOG=1") if t <= released], default=hung)
         assert rig.daemon.alive()
