@@ -3,10 +3,10 @@
 from __future__ import annotations
 
 import os
-import socket
 from pathlib import Path
 
 import pytest
+from harness import free_port
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -29,13 +29,6 @@ def carmen_dir() -> Path:
     if data is None:
         pytest.skip("benchmark logs not found: set LIDARLOC_DATA or provide ../shared/data/carmen")
     return data / "carmen"
-
-
-def free_port() -> int:
-    """A TCP port on 127.0.0.1 that nobody listens on right now."""
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
-        sock.bind(("127.0.0.1", 0))
-        return int(sock.getsockname()[1])
 
 
 @pytest.fixture

@@ -3,17 +3,14 @@
 from __future__ import annotations
 
 import json
-import os
-import signal
-import subprocess
-import sys
 import threading
 import time
-from collections.abc import Callable
 from pathlib import Path
 from typing import Any, TypeVar
 
 import zenoh
+from harness import DaemonProcess as DaemonProcess  # re-exported for this folder
+from harness import poll as poll
 
 from daemon.zenoh_session import loopback_defaults
 from protocol import Codec, Message
@@ -21,18 +18,6 @@ from protocol import Codec, Message
 T = TypeVar("T")
 ROOT = Path(__file__).resolve().parents[2]
 CODEC = Codec()
-
-
-def poll(probe: Callable[[], T | None], timeout_s: float, interval_s: float = 0.02) -> T:
-    """Call `probe` until it returns something truthy, and return that; fail at the deadline."""
-    deadline = time.monotonic() + timeout_s
-    while True:
-        value = probe()
-        if value:
-            return value
-        if time.monotonic() > deadline:
-            raise AssertionError(f"condition not met within {timeout_s} s: {probe}")
-        time.sleep(interval_s)
 
 
 def client_session(*endpoints: str, mode: str = "client") -> zenoh.Session:
@@ -104,47 +89,3 @@ def daemon_config(
         extra,
     ]
     return "\n".join(lines) + "\n"
-
-
-class DaemonProcess:
-    """`python -m daemon run --config FILE` as a subprocess, its logs in a file."""
-
-    def __init__(
-        self, tmp_path: Path, name: str, config_text: str, env: dict[str, str] | None = None
-    ) -> None:
-        self.config_path = tmp_path / f"{name}.toml"
-        self.config_path.write_text(config_text)
-        self.log_path = tmp_path / f"{name}.log"
-        self._log = self.log_path.open("wb")
-        environment = dict(os.environ, PYTHONUNBUFFERED="1")
-        for name in ("NOTIFY_SOCKET", "WATCHDOG_USEC", "WATCHDOG_PID"):
-            environment.pop(name, None)  # never talk to a real systemd from a test
-        environment.update(env or {})
-        self.proc = subprocess.Popen(
-            [sys.executable, "-m", "daemon", "run", "--config", str(self.config_path)],
-            cwd=ROOT,
-            stdout=self._log,
-            stderr=subprocess.STDOUT,
-            env=environment,
-        )
-
-    def logs(self) -> str:
-        return self.log_path.read_text(errors="replace")
-
-    def signal(self, signum: int) -> None:
-        self.proc.send_signal(signum)
-
-    def wait(self, timeout_s: float) -> int:
-        return self.proc.wait(timeout_s)
-
-    def stop(self) -> int:
-        """SIGTERM, then SIGKILL if it does not exit in time; the exit code."""
-        if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGTERM)
-            try:
-                self.proc.wait(5.0)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait(5.0)
-        self._log.close()
-        return int(self.proc.returncode)

@@ -20,7 +20,7 @@ from pathlib import Path
 import pytest
 import zenoh
 from _support import ROOT, Collector, DaemonProcess, client_session, daemon_config, poll, query
-from conftest import free_port
+from harness import free_port
 
 from drivers.fake import SimDevice, make_fake
 from drivers.sim import SimScan

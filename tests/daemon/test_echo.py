@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 from _support import ROOT, DaemonProcess, client_session, daemon_config, poll, query
-from conftest import free_port
+from harness import free_port
 
 from protocol import Pose, robot_keys
 

@@ -7,28 +7,9 @@ of the pytest run (they go into the README), whatever the capture mode.
 from __future__ import annotations
 
 from collections.abc import Iterator
-from dataclasses import dataclass, field
-from pathlib import Path
 
 import pytest
-import zenoh
-from reliability_support import Daemon, Watch, client_session, daemon_toml, free_port, poll
-
-from drivers.fake import Faults, SimDevice, make_fake
-from protocol import RobotKeys, robot_keys
-
-
-@dataclass
-class Figures:
-    """Measured figures, as (test, name, value, unit) rows."""
-
-    rows: list[tuple[str, str, float, str]] = field(default_factory=list)
-
-    def add(self, test: str, name: str, value: float, unit: str = "s") -> None:
-        self.rows.append((test, name, value, unit))
-
-
-_FIGURES = Figures()
+from reliability_support import _FIGURES, Figures, Rig, poll, start_rig, stop_rig
 
 
 @pytest.fixture(scope="session")
@@ -42,54 +23,6 @@ def pytest_terminal_summary(terminalreporter: pytest.TerminalReporter) -> None:
     terminalreporter.section("lidarloc reliability figures")
     for test, name, value, unit in _FIGURES.rows:
         terminalreporter.write_line(f"{test:<34} {name:<44} {value:10.3f} {unit}")
-
-
-@dataclass
-class Rig:
-    """A fake RPLIDAR at a stable link, the daemon reading it, and a watching client."""
-
-    fake: SimDevice
-    daemon: Daemon
-    endpoint: str
-    client: zenoh.Session
-    watch: Watch
-    keys: RobotKeys
-
-
-def start_rig(
-    tmp: Path,
-    robot: str,
-    *,
-    model: str = "rplidar",
-    faults: Faults | None = None,
-    start_fake: bool = True,
-    env: dict[str, str] | None = None,
-    extra: str = "",
-) -> Rig:
-    """Start a fake `model` at `tmp/lidar` (unless `start_fake` is False), the daemon, a watcher."""
-    link = tmp / "lidar"
-    fake = make_fake(model, link=link, history=64, faults=faults)
-    if start_fake:
-        fake.start()
-    port = free_port()
-    endpoint = f"tcp/127.0.0.1:{port}"
-    config = daemon_toml(robot, port=str(link), model=model, listen=[endpoint], extra=extra)
-    daemon = Daemon(tmp, robot, config, env=env)
-    client = client_session(endpoint)
-    keys = robot_keys(robot)
-    # `*` covers pose, corners, status and alive but not cmd/**: tests that put garbage on the
-    # command keys must not count as "published by the daemon".
-    watch = Watch(client, f"robots/{robot}/lidarloc/*")
-    return Rig(fake, daemon, endpoint, client, watch, keys)
-
-
-def stop_rig(rig: Rig) -> int:
-    """Tear down; the daemon's exit code (0 after a clean SIGTERM)."""
-    rig.watch.close()
-    rig.client.close()  # type: ignore[no-untyped-call]
-    rc = rig.daemon.stop()
-    rig.fake.stop()
-    return rc
 
 
 @pytest.fixture(scope="module")

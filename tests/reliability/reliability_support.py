@@ -7,26 +7,23 @@ that each number in it is finite, so every fault test also checks "no NaN is pub
 
 from __future__ import annotations
 
-import importlib.util
 import itertools
 import json
 import math
-import os
-import signal
-import subprocess
-import sys
 import threading
 import time
-from collections.abc import Callable, Iterable
-from dataclasses import dataclass
+from collections.abc import Iterable
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TypeVar
 
 import msgspec
 import zenoh
+from harness import DaemonProcess, free_port, poll
 
 from daemon.zenoh_session import loopback_defaults
-from protocol import Codec, Message, Pose, Status
+from drivers.fake import Faults, SimDevice, make_fake
+from protocol import Codec, Message, Pose, RobotKeys, Status, robot_keys
 
 T = TypeVar("T")
 ROOT = Path(__file__).resolve().parents[2]
@@ -40,33 +37,6 @@ CODEC = Codec()
 #   count, can hold one descriptor each for a moment.
 THREAD_MARGIN = 2
 FD_MARGIN = 2
-
-
-def _root_free_port() -> Callable[[], int]:
-    # tests/conftest.py's free_port, loaded by path: `import conftest` names whichever conftest
-    # pytest imported last, and that depends on which directories run.
-    path = ROOT / "tests" / "conftest.py"
-    spec = importlib.util.spec_from_file_location("_lidarloc_root_conftest", path)
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    func: Callable[[], int] = module.free_port
-    return func
-
-
-free_port = _root_free_port()
-
-
-def poll(probe: Callable[[], T | None], timeout_s: float, interval_s: float = 0.02) -> T:
-    """Call `probe` until it returns something truthy (not None, False, [], 0); fail at deadline."""
-    deadline = time.monotonic() + timeout_s
-    while True:
-        value = probe()
-        if value:
-            return value
-        if time.monotonic() > deadline:
-            raise AssertionError(f"condition not met within {timeout_s} s: {probe}")
-        time.sleep(interval_s)
 
 
 def client_session(*endpoints: str, timeout_s: float = 20.0) -> zenoh.Session:
@@ -203,65 +173,7 @@ def daemon_toml(
     )
 
 
-class Daemon:
-    """`python -m daemon run --config FILE` as a subprocess; logs in a file; /proc counts."""
-
-    def __init__(
-        self, tmp_path: Path, name: str, config_text: str, env: dict[str, str] | None = None
-    ) -> None:
-        self.config_path = tmp_path / f"{name}.toml"
-        self.config_path.write_text(config_text)
-        self.log_path = tmp_path / f"{name}.log"
-        self._log = self.log_path.open("wb")
-        full_env = dict(os.environ, PYTHONUNBUFFERED="1")
-        for var in ("NOTIFY_SOCKET", "WATCHDOG_USEC", "WATCHDOG_PID", "LIDARLOC_TEST_HOOKS"):
-            full_env.pop(var, None)
-        full_env.update(env or {})
-        self.proc = subprocess.Popen(
-            [sys.executable, "-m", "daemon", "run", "--config", str(self.config_path)],
-            cwd=ROOT,
-            stdout=self._log,
-            stderr=subprocess.STDOUT,
-            env=full_env,
-        )
-
-    @property
-    def pid(self) -> int:
-        return self.proc.pid
-
-    def alive(self) -> bool:
-        return self.proc.poll() is None
-
-    def logs(self) -> str:
-        return self.log_path.read_text(errors="replace")
-
-    def threads(self) -> int:
-        return len(os.listdir(f"/proc/{self.pid}/task"))
-
-    def fds(self) -> int:
-        return len(os.listdir(f"/proc/{self.pid}/fd"))
-
-    def counts(self) -> tuple[int, int]:
-        """(threads, open file descriptors) of the daemon process now."""
-        return self.threads(), self.fds()
-
-    def signal(self, signum: int) -> None:
-        self.proc.send_signal(signum)
-
-    def wait(self, timeout_s: float) -> int:
-        return self.proc.wait(timeout_s)
-
-    def stop(self) -> int:
-        """SIGTERM, then SIGKILL if it does not exit in time; the exit code."""
-        if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGTERM)
-            try:
-                self.proc.wait(5.0)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait(5.0)
-        self._log.close()
-        return int(self.proc.returncode)
+Daemon = DaemonProcess
 
 
 # An open serial port holds 5 fds: the tty, and the two pipes pyserial makes for cancel_read and
@@ -333,3 +245,67 @@ def silent_jumps(poses: list[Received]) -> list[tuple[Pose, Pose]]:
         if not pb.discontinuity and math.dist((pa.x, pa.y), (pb.x, pb.y)) > reach_m:
             jumps.append((pa, pb))
     return jumps
+
+
+# --- the daemon on a fake device, and the figures the tests record (used by conftest and tests)
+
+
+@dataclass
+class Figures:
+    """Measured figures, as (test, name, value, unit) rows."""
+
+    rows: list[tuple[str, str, float, str]] = field(default_factory=list)
+
+    def add(self, test: str, name: str, value: float, unit: str = "s") -> None:
+        self.rows.append((test, name, value, unit))
+
+
+_FIGURES = Figures()
+
+
+@dataclass
+class Rig:
+    """A fake RPLIDAR at a stable link, the daemon reading it, and a watching client."""
+
+    fake: SimDevice
+    daemon: Daemon
+    endpoint: str
+    client: zenoh.Session
+    watch: Watch
+    keys: RobotKeys
+
+
+def start_rig(
+    tmp: Path,
+    robot: str,
+    *,
+    model: str = "rplidar",
+    faults: Faults | None = None,
+    start_fake: bool = True,
+    env: dict[str, str] | None = None,
+    extra: str = "",
+) -> Rig:
+    """Start a fake `model` at `tmp/lidar` (unless `start_fake` is False), the daemon, a watcher."""
+    link = tmp / "lidar"
+    fake = make_fake(model, link=link, history=64, faults=faults)
+    if start_fake:
+        fake.start()
+    port = free_port()
+    endpoint = f"tcp/127.0.0.1:{port}"
+    config = daemon_toml(robot, port=str(link), model=model, listen=[endpoint], extra=extra)
+    daemon = Daemon(tmp, robot, config, env=env)
+    client = client_session(endpoint)
+    keys = robot_keys(robot)
+    # `*` covers pose, corners, status and alive but not cmd/**: tests that put garbage on the
+    # command keys must not count as "published by the daemon".
+    watch = Watch(client, f"robots/{robot}/lidarloc/*")
+    return Rig(fake, daemon, endpoint, client, watch, keys)
+
+
+def stop_rig(rig: Rig) -> int:
+    """Tear down; the daemon's exit code (0 after a clean SIGTERM)."""
+    rig.watch.close()
+    rig.client.close()  # type: ignore[no-untyped-call]
+    rc = rig.daemon.stop()
+    rig.fake.stop()
+    return rc

@@ -21,10 +21,9 @@ from typing import Any
 
 import msgspec
 import pytest
-from conftest import Rig
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
-from reliability_support import ROOT, poll, query, status_now
+from reliability_support import ROOT, Rig, poll, query, status_now
 
 from daemon.config import Config, ConfigError, parse_config
 from protocol import Codec, CodecError, ErrorReply, Pose

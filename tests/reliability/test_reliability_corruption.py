@@ -18,13 +18,15 @@ import time
 from pathlib import Path
 
 import pytest
-from conftest import Figures, start_rig, stop_rig
 from reliability_support import (
+    Figures,
     assert_no_leak,
     baseline_counts,
     poll,
     silent_jumps,
+    start_rig,
     status_now,
+    stop_rig,
 )
 
 from drivers.fake import Faults

@@ -16,10 +16,11 @@ import sys
 import time
 
 import pytest
-from conftest import Figures, Rig
 from reliability_support import (
     ROOT,
+    Figures,
     Received,
+    Rig,
     assert_no_leak,
     baseline_counts,
     gaps_s,

@@ -17,10 +17,10 @@ from pathlib import Path
 
 import pytest
 import zenoh
-from conftest import Figures, start_rig, stop_rig
 from reliability_support import (
     SERIAL_PORT_FDS,
     Daemon,
+    Figures,
     Watch,
     assert_no_leak,
     baseline_counts,
@@ -29,7 +29,9 @@ from reliability_support import (
     free_port,
     poll,
     query,
+    start_rig,
     status_now,
+    stop_rig,
 )
 
 from daemon.zenoh_session import loopback_defaults

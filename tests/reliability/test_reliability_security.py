@@ -18,8 +18,9 @@ import sys
 import time
 from pathlib import Path
 
-from conftest import Figures, Rig
 from reliability_support import (
+    Figures,
+    Rig,
     assert_no_leak,
     baseline_counts,
     gaps_s,

@@ -9,7 +9,7 @@ decodes to finite numbers, and the daemon's memory does not grow beyond a loose 
 from __future__ import annotations
 
 import pytest
-from conftest import Figures
+from reliability_support import Figures
 
 from daemon.benchmarks.soak_bench import run_soak
 

@@ -15,8 +15,7 @@ import threading
 import time
 from pathlib import Path
 
-from conftest import Figures, start_rig, stop_rig
-from reliability_support import poll
+from reliability_support import Figures, poll, start_rig, stop_rig
 
 WATCHDOG_S = 2.0  # WatchdogSec
 PING_S = WATCHDOG_S / 2  # what the daemon derives from WATCHDOG_USEC
