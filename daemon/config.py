@@ -54,12 +54,13 @@ class LidarConfig(_Section, frozen=True, kw_only=True):
     """[lidar]: which sensor and where.
 
     `model = "sim"` runs the simulated lidar of `[sim]` on a pty and reads it with the real driver
-    of `sim.model`. `baud = 0` means the model's usual rate.
+    of `sim.model`. `baud = 0` (the default) means the model's usual rate — 115200 for RPLIDAR
+    A1/A2 and URG, 230400 for LD06/LD19 — so that changing only `model` gives a working line.
     """
 
     model: Literal["sim", "rplidar", "ld06", "hokuyo"] = "sim"
     port: str = "/dev/lidar"
-    baud: Annotated[int, msgspec.Meta(ge=0, le=10_000_000)] = 115200
+    baud: Annotated[int, msgspec.Meta(ge=0, le=10_000_000)] = 0
     mount: Mount = msgspec.field(default_factory=Mount)
 
 

@@ -12,7 +12,7 @@ from contextlib import contextmanager
 from functools import partial
 from typing import TYPE_CHECKING
 
-from daemon.config import Config, ConfigError
+from daemon.config import Config, ConfigError, LidarConfig
 from daemon.logging import get_logger
 from daemon.service import Device
 
@@ -20,6 +20,13 @@ if TYPE_CHECKING:
     from drivers.fake import SimDevice
 
 log = get_logger(__name__)
+
+
+def line_baud(lidar: LidarConfig) -> int:
+    """The line rate for a hardware lidar: `lidar.baud`, or the model's usual one when 0."""
+    from drivers.driver import DEFAULT_BAUD
+
+    return lidar.baud or DEFAULT_BAUD[lidar.model]
 
 
 @contextmanager
@@ -33,9 +40,8 @@ def open_device_source(config: Config) -> Iterator[Device]:
     from drivers.errors import DeviceError, DriverConfigError
 
     lidar = config.lidar
-    baud = lidar.baud or None
     if lidar.model != "sim":
-        factory = partial(make_driver, lidar.model, lidar.port, baud)
+        factory = partial(make_driver, lidar.model, lidar.port, line_baud(lidar))
         try:
             factory()  # constructors do no I/O: this only validates model, port and baud
         except DriverConfigError as exc:

@@ -22,6 +22,15 @@ class TestDecode:
         assert config.zenoh.listen == ["tcp/127.0.0.1:7447"]
         assert config.zenoh.encoding == "json"
 
+    def test_default_baud_is_the_models_own(self) -> None:
+        """Changing only the model gives that model's line rate (an LD06 streams at 230400)."""
+        from daemon.device import line_baud
+
+        assert line_baud(parse_config('[lidar]\nmodel = "ld06"\n').lidar) == 230400
+        assert line_baud(parse_config('[lidar]\nmodel = "rplidar"\n').lidar) == 115200
+        lidar = parse_config('[lidar]\nmodel = "ld06"\nbaud = 115200\n').lidar
+        assert line_baud(lidar) == 115200
+
     def test_the_design_example_decodes(self) -> None:
         """The configuration block of DESIGN.md is accepted as written."""
         text = """
