@@ -6,11 +6,11 @@ import os
 import time
 from collections import deque
 from collections.abc import Callable, Sequence
-from types import TracebackType
-from typing import Self, TypeVar
+from typing import TypeVar
 
 from drivers.capture import CaptureWriter, RecordingTransport
 from drivers.errors import DeviceError, DeviceTimeout, DriverConfigError
+from drivers.resource import OpenClose
 from drivers.stats import DriverStats, FrameStats
 from drivers.transport import SerialTransport, Transport
 from estimator.scan import Scan
@@ -32,7 +32,7 @@ MIN_SLEEP_S = 0.002
 MAX_PAUSE_FRACTION = 0.25  # a pause after a scan longer than this part of the period: a burst
 
 
-class BaseDriver:
+class BaseDriver(OpenClose):
     """Owns the transport; subclasses start/stop the device and decode what it sends.
 
     Args:
@@ -222,18 +222,6 @@ class BaseDriver:
     @property
     def info(self) -> dict[str, str]:
         return dict(self._info)
-
-    def __enter__(self) -> Self:
-        self.open()
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.close()
 
     # -- for subclasses
 

@@ -27,10 +27,10 @@ import time
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from types import TracebackType
 from typing import BinaryIO
 
 from drivers.errors import DriverConfigError
+from drivers.resource import OpenClose
 from drivers.transport import Transport
 
 MAGIC = b"LIDARLOC-CAPTURE 1\n"
@@ -70,7 +70,7 @@ class Capture:
         return b"".join(r.data for r in self.records if r.direction == RX)
 
 
-class CaptureWriter:
+class CaptureWriter(OpenClose):
     """Writes a capture file; a context manager. The header is written on open.
 
     Args:
@@ -114,18 +114,6 @@ class CaptureWriter:
         f, self._file = self._file, None
         if f is not None:
             f.close()
-
-    def __enter__(self) -> CaptureWriter:
-        self.open()
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.close()
 
 
 def iter_records(f: BinaryIO) -> Iterator[Record]:

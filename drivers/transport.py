@@ -7,12 +7,12 @@ reads with a bounded wait, writes, and maps every pyserial/OS failure to `Device
 from __future__ import annotations
 
 import contextlib
-from types import TracebackType
 from typing import Protocol
 
 import serial
 
 from drivers.errors import DeviceError, DriverConfigError
+from drivers.resource import OpenClose
 
 
 class Transport(Protocol):
@@ -29,7 +29,7 @@ class Transport(Protocol):
     def is_open(self) -> bool: ...
 
 
-class SerialTransport:
+class SerialTransport(OpenClose):
     """A serial port opened by path (exclusively locked) or by pyserial URL.
 
     Args:
@@ -150,15 +150,3 @@ class SerialTransport:
         except (serial.SerialException, OSError, ValueError):
             return False
         return True
-
-    def __enter__(self) -> SerialTransport:
-        self.open()
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.close()
