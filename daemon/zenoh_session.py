@@ -26,7 +26,12 @@ def loopback_defaults(
     return {
         "mode": mode,
         "listen": {"endpoints": list(listen or [])},
-        "connect": {"endpoints": list(connect or [])},
+        # Zenoh retries a lost connection after 1 s, doubling to 4 s: a router back after a short
+        # restart would leave seconds of silence. Retry from 0.1 s, at most every second.
+        "connect": {
+            "endpoints": list(connect or []),
+            "retry": {"period_init_ms": 100, "period_max_ms": 1000, "period_increase_factor": 2},
+        },
         "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}},
         # Shared memory would leave a /dev/shm file per session and cannot cross users anyway.
         "transport": {"shared_memory": {"enabled": False}},

@@ -173,6 +173,9 @@ def status_seen(watch: Watch, session: zenoh.Session, key: str, since_s: float) 
 def test_router_restarting(tmp_path: Path, figures: Figures) -> None:
     """The router the daemon is a client of restarts three times; poses resume within 1 s each.
 
+    The outages last 0.3, 1.3 and 3 s: a reconnect schedule that suits one length can miss another
+    (with Zenoh's own retry schedule the 1.3 s outage took 1.28 s to recover from).
+
     The device never stopped, so the poses after the restart follow on (no discontinuity);
     what was published while no router was up is simply not delivered.
     """
@@ -193,9 +196,9 @@ def test_router_restarting(tmp_path: Path, figures: Figures) -> None:
     try:
         poll(lambda: watch.first_status("ok", 0.0), timeout_s=30.0)
         before = baseline_counts(daemon)
-        for _ in range(3):
+        for outage_s in (0.3, 1.3, 3.0):
             router.close()  # type: ignore[no-untyped-call]
-            time.sleep(1.0)
+            time.sleep(outage_s)
             router = open_router(endpoint)
             back = time.monotonic()
             first = poll(functools.partial(watch.first_pose, back), timeout_s=10.0)
