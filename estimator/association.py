@@ -16,7 +16,7 @@ import numpy as np
 
 from estimator.corners import Corners
 from estimator.lines import Lines
-from estimator.scan import FloatArray
+from estimator.scan import BoolArray, FloatArray
 from estimator.segments import IntArray
 from estimator.solve import apply, rigid_from_two_pairs
 
@@ -88,8 +88,9 @@ def consistent_pairs(src: FloatArray, dst: FloatArray, inlier_m: float) -> np.nd
 
 # Rows of `LineIndex.table`: one `take` brings a reference point's whole constraint. A point on
 # a line constrains along the line's normal (n, ρ). A point on no line (clutter, door jambs,
-# short edges: what pins a corridor's axis) constrains in both axes, as two "lines" through it:
-# normal (1, 0) with ρ = x, and a second one, normal (0, 1) with ρ₂ = y and weight W2 = 1.
+# short edges: what pins a corridor's axis) constrains along the normal of its neighbourhood
+# where that is straight; elsewhere in both axes, as two "lines" through it: normal (1, 0) with
+# ρ = x, and a second one, normal (0, 1) with ρ₂ = y and weight W2 = 1.
 # An isolated point (a wall at grazing incidence, far away, beams metres apart) has no reliable
 # counterpart in another scan and weighs nothing (W = 0): it would drag a corridor along.
 # Rows COL_J and COL_R are zero here: the registration fills them in the gathered block with
@@ -119,8 +120,9 @@ class LineIndex:
             sentinel m is far away.
         table: (8, m + 1): per reference point, sorted by bearing, its constraint (rows
             `COL_*`, so that one `take` gathers each as a contiguous array): the normal
-            (nx, ny) and ρ of its line, the second residual's ρ₂ and weight W2 (zero on a
-            line), the point's weight W; the last column is the sentinel, of weight 0.
+            (nx, ny) and ρ of its line or straight neighbourhood, the second residual's ρ₂
+            and weight W2 (zero unless the point is on neither), the point's weight W; the
+            last column is the sentinel, of weight 0.
         lines: the reference's lines.
     """
 
@@ -132,7 +134,14 @@ class LineIndex:
     lines: Lines
 
     @staticmethod
-    def build(xy: FloatArray, lines: Lines, spacing_rad: float, max_gap_m: float) -> LineIndex:
+    def build(
+        xy: FloatArray,
+        lines: Lines,
+        spacing_rad: float,
+        max_gap_m: float,
+        normal_radius_m: float = 0.2,
+        planarity: float = 0.1,
+    ) -> LineIndex:
         """Index all points of `xy`, each with its line where it has one.
 
         Args:
@@ -141,6 +150,8 @@ class LineIndex:
             spacing_rad: the beam spacing.
             max_gap_m: a point on no line counts only if a neighbour in beam order lies within
                 this plus 2.5 beam spacings at its range (a surface seen at > ~25°).
+            normal_radius_m, planarity: a point on no line whose neighbours within this radius
+                are locally straight (see `local_normals`) is matched along their normal.
         """
         n = xy.shape[0]
         x, y = xy[:, 0], xy[:, 1]
@@ -148,11 +159,24 @@ class LineIndex:
         gap = np.hypot(np.diff(x), np.diff(y))
         near = np.minimum(np.append(gap, np.inf), np.insert(gap, 0, np.inf))
         table[COL_W, :n] = near < max_gap_m + 2.5 * spacing_rad * np.hypot(x, y)
-        # Points on no line: two axis-aligned constraints through the point itself.
+        # Points on no line: two axis-aligned constraints through the point itself ...
         table[COL_NX, :n] = 1.0
         table[COL_RHO, :n] = x
         table[COL_RHO2, :n] = y
         table[COL_W2, :n] = 1.0
+        # ... unless the points around it are straight (furniture, short wall pieces): then
+        # one along their normal. A point of another scan matches this one's surface, not its
+        # beam: it lies anywhere between the neighbouring beams, and pinning it to this point
+        # in both axes biases the pose by up to half a beam spacing.
+        normal, rho, straight = local_normals(xy, spacing_rad, normal_radius_m, planarity)
+        if len(lines) > 1:
+            # A split point between two lines is their corner, well defined in both axes.
+            split_point = lines.stop[:-1][lines.start[1:] - lines.stop[:-1] == 1]
+            straight[split_point] = False
+        table[COL_NX, :n][straight] = normal[straight].real
+        table[COL_NY, :n][straight] = normal[straight].imag
+        table[COL_RHO, :n][straight] = rho[straight]
+        table[COL_W2, :n][straight] = 0.0
         if len(lines):
             length = lines.stop - lines.start
             line = np.repeat(np.arange(len(lines)), length)
@@ -197,7 +221,7 @@ class LineIndex:
                 neighbours (finer, for the last iterations), not just the one at the bearing.
 
         Returns:
-            (8, n) a fresh copy of the columns of `table` (rows `COL_*`); a point with no
+            (N_COLS, n) a fresh copy of the columns of `table` (rows `COL_*`); a point with no
             reference at its bearing gets the sentinel, of weight 0.
         """
         # Bins from 0 to n_bins inclusive (+π lands in the extra bin): no modulo needed.
@@ -214,6 +238,43 @@ class LineIndex:
 
     def __len__(self) -> int:
         return int(self.table.shape[1]) - 1
+
+
+def local_normals(
+    xy: FloatArray, spacing_rad: float, radius_m: float, planarity: float
+) -> tuple[np.ndarray, FloatArray, BoolArray]:
+    """Each point's surface normal from its neighbours in beam order, where they are straight.
+
+    The window spans at least ±3 beams and about ±1.5° (so ±6 beams of a 0.25° scanner); of it,
+    the points within `radius_m` of the centre point are fitted by total least squares.
+
+    Returns:
+        (n,) unit normals as complex numbers, (n,) the distance ρ of each fitted line from the
+        origin along its normal, and (n,) whether the fit is trusted: three points or more whose
+        smaller spread is below `planarity` times the larger (an eigenvalue ratio).
+    """
+    n = xy.shape[0]
+    if n == 0:
+        return np.zeros(0, complex), np.zeros(0), np.zeros(0, bool)
+    half = max(3, round(math.radians(1.5) / max(spacing_rad, 1e-4)))
+    z = xy[:, 0] + 1j * xy[:, 1]
+    # Padding beyond either end is NaN: never within the radius.
+    padded = np.concatenate((np.full(half, np.nan, complex), z, np.full(half, np.nan, complex)))
+    d = np.lib.stride_tricks.sliding_window_view(padded, 2 * half + 1) - z[:, None]
+    near = np.abs(d) < radius_m
+    d = np.where(near, d, 0.0)
+    count = np.maximum(near.sum(axis=1), 1)
+    mean = d.sum(axis=1) / count
+    # The second moment as a complex number: Σ d² / n − mean² = (sxx − syy) + 2i·sxy, and
+    # the spread (sxx + syy) alongside; its direction is twice the surface's.
+    moment = (d * d).sum(axis=1) / count - mean * mean
+    spread = (d * d.conj()).real.sum(axis=1) / count - (mean * mean.conj()).real
+    # Eigenvalues (spread ± |moment|) / 2: straight when the smaller is well under the larger.
+    straight = (count >= 3) & (spread - np.abs(moment) < planarity * (spread + np.abs(moment)))
+    normal = 1j * np.exp(0.5j * np.angle(moment))
+    centre = z + mean
+    rho = (centre * normal.conj()).real
+    return normal, rho, straight
 
 
 def rotation_from_lines(

@@ -36,7 +36,14 @@ class Features:
     def index(self, params: RobustParams) -> LineIndex:
         """The points binned by bearing, for projective association (built for keyframes only:
         it costs as much as the rest of the extraction)."""
-        return LineIndex.build(self.xy, self.lines, self.spacing_rad, params.clutter_max_gap_m)
+        return LineIndex.build(
+            self.xy,
+            self.lines,
+            self.spacing_rad,
+            params.clutter_max_gap_m,
+            params.clutter_normal_radius_m,
+            params.clutter_planarity,
+        )
 
 
 def extract(

@@ -35,6 +35,9 @@ class RobustParams:
         rotation_sigma_rad: ... with a kernel this wide.
         clutter_max_gap_m: a point on no line is a 2-D constraint only if a neighbour lies
             within this (plus 2.5 beam spacings at its range); isolated points are ignored.
+        clutter_normal_radius_m: such a point's neighbours within this radius ...
+        clutter_planarity: ... when straight (smaller eigenvalue below this times the larger)
+            give it a normal, and it becomes one point-to-line constraint instead of two.
         max_query_points: denser scans are thinned to about this many points for registration.
         icp_iterations: Gauss-Newton iterations of point-to-line refinement.
         icp_multistart_iterations: with several starts, each runs this many iterations and
@@ -73,6 +76,8 @@ class RobustParams:
     rotation_sigma_rad: float = math.radians(1.0)
     max_query_points: int = 360
     clutter_max_gap_m: float = 0.03
+    clutter_normal_radius_m: float = 0.2
+    clutter_planarity: float = 0.1
     icp_iterations: int = 6
     icp_multistart_iterations: int = 2
     good_overlap: float = 0.9

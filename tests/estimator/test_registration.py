@@ -6,9 +6,20 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from synthetic_scenes import cast, room
 
-from estimator.association import COL_W, LineIndex, rotation_from_lines
+from estimator.association import (
+    COL_NX,
+    COL_NY,
+    COL_RHO,
+    COL_W,
+    COL_W2,
+    LineIndex,
+    local_normals,
+    rotation_from_lines,
+)
 from estimator.corners import find_corners, intersect
 from estimator.features import extract
 from estimator.lines import Lines, fit_lines
@@ -81,6 +92,35 @@ def test_lookup_of_the_reference_points_themselves_returns_their_own_constraints
     own = np.all(got == index.table[:, : len(index)], axis=0)
     assert own.mean() > 0.99
     assert np.all(got[COL_W] == index.table[COL_W, : len(index)])
+
+
+def test_index_constrains_split_points_in_both_axes_and_straight_clutter_along_its_normal() -> None:
+    """A corner's split point keeps two axis-aligned residuals; a short straight piece too small
+    to be a line gets one along its own normal; a scattered point keeps two."""
+    t = np.linspace(0.0, 1.0, 30)
+    wall_a = np.column_stack((3.0 + 0.0 * t, -1.5 + 1.5 * t))  # ends at the corner (3, 0)
+    # From the corner on, bent by only 20°: the split point's neighbourhood looks straight.
+    bend = np.exp(1j * math.radians(110.0)) * 1.5 * t[1:] + 3.0
+    wall_b = np.column_stack((bend.real, bend.imag))
+    piece = np.column_stack((1.0 + 0.03 * np.arange(4), -1.0 - 0.03 * np.arange(4)))  # 45°
+    xy = np.vstack((wall_a, wall_b, piece, [[-2.0, 2.0]]))
+    lines = fit_lines(xy, np.array([0, 30]), np.array([29, 59]), 0.01)
+    index = LineIndex.build(xy, lines, math.radians(0.5), 1.0)
+    # Table columns are sorted by bearing: find each point's column by its position.
+    col = {complex(round(z.real, 9), round(z.imag, 9)): i for i, z in enumerate(index.xy[:-1])}
+
+    def column(k: int) -> np.ndarray:
+        return index.table[:, col[complex(round(xy[k, 0], 9), round(xy[k, 1], 9))]]
+
+    split = column(29)
+    assert split[COL_W2] == 1.0 and (split[COL_NX], split[COL_NY]) == (1.0, 0.0)
+    for k in range(59, 63):
+        c = column(k)
+        assert c[COL_W2] == 0.0
+        # The piece runs along (1, −1): its normal is ±(1, 1)/√2.
+        assert abs(abs(c[COL_NX] + c[COL_NY]) - math.sqrt(2.0)) < 1e-9
+        assert abs(c[COL_RHO] - (c[COL_NX] * xy[k, 0] + c[COL_NY] * xy[k, 1])) < 1e-9
+    assert column(63)[COL_W2] == 1.0
 
 
 def _kde_vote(cur: Lines, ref: Lines, theta: float, window: float, sigma: float) -> float:
@@ -159,3 +199,66 @@ def test_corner_covariance_matches_numeric_propagation() -> None:
         want = jac @ cov_lines @ jac.T + floor**2 * np.eye(2)
         np.testing.assert_allclose(got.cov[j], want, rtol=1e-4, atol=1e-12)
         np.testing.assert_allclose(got.xy[j], corner(p0), atol=1e-9)
+
+
+def _normals_by_loop(
+    xy: np.ndarray, half: int, radius_m: float, planarity: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per point: the neighbours within the window and radius, their covariance's eigenvectors."""
+    n = xy.shape[0]
+    normal, rho, straight = np.zeros((n, 2)), np.zeros(n), np.zeros(n, bool)
+    for i in range(n):
+        pts = [xy[j] for j in range(max(0, i - half), min(n, i + half + 1))]
+        pts = [p for p in pts if math.dist(p, xy[i]) < radius_m]
+        centre = np.mean(pts, axis=0)
+        evals, evecs = np.linalg.eigh(np.cov(np.array(pts).T, bias=True))
+        normal[i] = evecs[:, 0]  # the smaller eigenvalue's vector
+        rho[i] = float(normal[i] @ centre)
+        straight[i] = len(pts) >= 3 and evals[0] < planarity * evals[1]
+    return normal, rho, straight
+
+
+def test_local_normals_match_an_eigen_decomposition_per_point() -> None:
+    """The vectorised normals of points on no line equal a per-point eigen decomposition of
+    their neighbourhood, on a scene with walls, a corner, a circle and scattered clutter."""
+    rng = np.random.default_rng(11)
+    t = np.linspace(0.0, 1.0, 40)
+    wall = np.column_stack((2.0 + 0.01 * rng.normal(size=40), -1.0 + 2.0 * t))
+    corner = np.column_stack((1.0 - t[:20], 1.0 + 0.0 * t[:20]))
+    circle = 0.3 * np.column_stack((np.cos(6 * t), np.sin(6 * t))) + [1.0, -1.5]
+    clutter = rng.uniform(-3, 3, (30, 2))
+    xy = np.vstack((wall, corner, circle, clutter))
+    spacing = math.radians(0.5)
+    normal, rho, straight = local_normals(xy, spacing, 0.2, 0.1)
+    ref_normal, ref_rho, ref_straight = _normals_by_loop(xy, 3, 0.2, 0.1)
+    np.testing.assert_array_equal(straight, ref_straight)
+    # Same line up to the normal's sign.
+    sign = np.sign(normal.real * ref_normal[:, 0] + normal.imag * ref_normal[:, 1])
+    sel = straight
+    np.testing.assert_allclose((sign * normal.real)[sel], ref_normal[sel, 0], atol=1e-7)
+    np.testing.assert_allclose((sign * normal.imag)[sel], ref_normal[sel, 1], atol=1e-7)
+    np.testing.assert_allclose((sign * rho)[sel], ref_rho[sel], atol=1e-7)
+    assert straight[:40].all() and not straight[-30:].any()
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    alpha=st.floats(-math.pi, math.pi),
+    rho_m=st.floats(0.3, 20.0),
+    spacing_deg=st.sampled_from([0.25, 0.5, 1.0]),
+)
+def test_local_normals_of_a_straight_run_are_its_line(
+    alpha: float, rho_m: float, spacing_deg: float
+) -> None:
+    """Points on one line, of any orientation, get that line's normal and distance."""
+    normal_true = complex(math.cos(alpha), math.sin(alpha))
+    along = normal_true * 1j
+    z = rho_m * normal_true + along * np.linspace(-0.15, 0.15, 13)
+    xy = np.column_stack((z.real, z.imag))
+    normal, rho, straight = local_normals(xy, math.radians(spacing_deg), 0.2, 0.1)
+    assert straight.all()
+    # The same line, whatever the normal's sign: n·n_true = ±1 and ρ matches with that sign.
+    dot = (normal * normal_true.conjugate()).real
+    np.testing.assert_allclose(np.abs(dot), 1.0, atol=1e-9)
+    np.testing.assert_allclose(rho * np.sign(dot), rho_m, atol=1e-9)
+    assert local_normals(np.zeros((0, 2)), 0.01, 0.2, 0.1)[2].shape == (0,)
