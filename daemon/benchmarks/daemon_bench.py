@@ -26,9 +26,6 @@ import contextlib
 import itertools
 import json
 import math
-import os
-import signal
-import socket
 import statistics
 import subprocess
 import sys
@@ -38,6 +35,8 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
+
+from daemon.benchmarks.process import cpu_s, free_port, memory_mb, stop
 
 CASES = {
     "rplidar-10hz": ("rplidar", 10.0, 360),
@@ -76,12 +75,6 @@ def main(argv: list[str]) -> int:
         result = run_case(case, args.seconds, args.warmup)
         print_result(result, as_json=args.json)
     return 0
-
-
-def _free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
-        sock.bind(("127.0.0.1", 0))
-        return int(sock.getsockname()[1])
 
 
 def instrumented_fake(model: str, rate_hz: float, beams: int) -> Any:
@@ -188,20 +181,6 @@ class FakeProcess:
         self._proc.join(1.0)
 
 
-def _proc_cpu_s(pid: int) -> float:
-    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
-
-
-def _proc_mem_mb(pid: int) -> tuple[float, float]:
-    values = {}
-    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
-        key, _, rest = line.partition(":")
-        if key in ("VmRSS", "VmHWM"):
-            values[key] = int(rest.split()[0]) / 1024.0
-    return values.get("VmRSS", 0.0), values.get("VmHWM", 0.0)
-
-
 def run_case(case: str, seconds: float, warmup: float) -> Result:
     import zenoh
 
@@ -213,7 +192,7 @@ def run_case(case: str, seconds: float, warmup: float) -> Result:
     keys = robot_keys("bench")
     codec = Codec()
     fake = FakeProcess(model, rate_hz, beams)
-    port = _free_port()
+    port = free_port()
     endpoint = f"tcp/127.0.0.1:{port}"
     with tempfile.TemporaryDirectory(prefix="lidarloc-bench-") as tmp:
         config = Path(tmp, "bench.toml")
@@ -258,10 +237,10 @@ def run_case(case: str, seconds: float, warmup: float) -> Result:
             with lock:
                 start_index = len(arrivals)
                 status0 = statuses[-1] if statuses else None
-            cpu0, wall0 = _proc_cpu_s(proc.pid), time.monotonic()
+            cpu0, wall0 = cpu_s(proc.pid), time.monotonic()
             time.sleep(seconds)
-            cpu1, wall1 = _proc_cpu_s(proc.pid), time.monotonic()
-            rss_mb, hwm_mb = _proc_mem_mb(proc.pid)
+            cpu1, wall1 = cpu_s(proc.pid), time.monotonic()
+            rss_mb, hwm_mb = memory_mb(proc.pid)
             time.sleep(1.2)  # one more status
             with lock:
                 window = arrivals[start_index:]
@@ -270,11 +249,7 @@ def run_case(case: str, seconds: float, warmup: float) -> Result:
         finally:
             if session is not None:
                 session.close()  # type: ignore[no-untyped-call]
-            proc.send_signal(signal.SIGTERM)
-            try:
-                proc.wait(5.0)
-            except subprocess.TimeoutExpired:
-                proc.kill()
+            stop(proc)
             log.close()
             fake.stop()
 

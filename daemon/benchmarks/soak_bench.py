@@ -25,8 +25,6 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import signal
-import socket
 import subprocess
 import sys
 import tempfile
@@ -35,6 +33,8 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
+
+from daemon.benchmarks.process import free_port, memory_mb, stop
 
 GROWTH_AIM_MB = 5.0
 
@@ -177,19 +177,6 @@ def soak_device(n_scans: int, distinct: int) -> Any:
     return SoakRplidar()
 
 
-def _free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
-        sock.bind(("127.0.0.1", 0))
-        return int(sock.getsockname()[1])
-
-
-def _rss_mb(pid: int) -> float:
-    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
-        if line.startswith("VmRSS:"):
-            return int(line.split()[1]) / 1024.0
-    return math.nan
-
-
 def run_soak(
     n_scans: int,
     *,
@@ -212,7 +199,7 @@ def run_soak(
     codec = Codec()
     device = soak_device(n_scans, distinct)
     device.start()
-    endpoint = f"tcp/127.0.0.1:{_free_port()}"
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
     lock = threading.Lock()
     received = {"poses": 0, "bad": 0, "first_seq": -1}
     statuses: list[Status] = []
@@ -275,22 +262,17 @@ def run_soak(
                     raise RuntimeError("the daemon died:\n" + log_path.read_text()[-2000:])
                 if time.monotonic() > end_by:
                     raise RuntimeError(f"soak exceeded {timeout_s} s")
-                samples.append((time.monotonic() - started, device.sent, _rss_mb(proc.pid)))
+                samples.append((time.monotonic() - started, device.sent, memory_mb(proc.pid)[0]))
                 device.done.wait(sample_s)
             elapsed_s = _drain(proc.pid, session, keys.status, codec) - started
-            samples.append((time.monotonic() - started, device.sent, _rss_mb(proc.pid)))
+            samples.append((time.monotonic() - started, device.sent, memory_mb(proc.pid)[0]))
             final = _query_status(session, keys.status, codec)
             time.sleep(0.3)  # the last poses in flight
             sub.undeclare()  # type: ignore[no-untyped-call]
         finally:
             if session is not None:
                 session.close()  # type: ignore[no-untyped-call]
-            proc.send_signal(signal.SIGTERM)
-            try:
-                proc.wait(5.0)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait(5.0)
+            stop(proc)
             device.stop()
 
     c = final.counters

@@ -56,6 +56,17 @@ def test_every_adapter_gets_dev_lidar_for_dialout_only() -> None:
     assert seen[("10c4", "ea60")][("ENV{SYSTEMD_WANTS}", "=")] == ""
 
 
+def test_ftdi_adapters_get_a_1_ms_latency_timer_but_no_symlink() -> None:
+    """ftdi_sio's default 16 ms latency timer would delay every scan; the rule lowers it for
+    any FTDI tty and claims none of them as /dev/lidar."""
+    ftdi = [
+        dict(((k, op), v) for k, op, v in t) for t in rules() if ("DRIVERS", "==", "ftdi_sio") in t
+    ]
+    assert len(ftdi) == 1
+    assert ftdi[0][("ATTR{device/latency_timer}", "=")] == "1"
+    assert ("SYMLINK", "+=") not in ftdi[0]
+
+
 def test_rules_skip_removal_and_non_tty_devices() -> None:
     """The GOTOs jump to a label that exists, so a removal or another subsystem matches nothing."""
     text = RULES.read_text()
