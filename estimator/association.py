@@ -159,6 +159,11 @@ class LineIndex:
         gap = np.hypot(np.diff(x), np.diff(y))
         near = np.minimum(np.append(gap, np.inf), np.insert(gap, 0, np.inf))
         table[COL_W, :n] = near < max_gap_m + 2.5 * spacing_rad * np.hypot(x, y)
+        # The points of each line (idx), and each one's line.
+        length = lines.stop - lines.start
+        line = np.repeat(np.arange(len(lines)), length)
+        offsets = np.cumsum(length) - length
+        idx = np.arange(int(length.sum())) - np.repeat(offsets - lines.start, length)
         # Points on no line: two axis-aligned constraints through the point itself ...
         table[COL_NX, :n] = 1.0
         table[COL_RHO, :n] = x
@@ -168,20 +173,19 @@ class LineIndex:
         # one along their normal. A point of another scan matches this one's surface, not its
         # beam: it lies anywhere between the neighbouring beams, and pinning it to this point
         # in both axes biases the pose by up to half a beam spacing.
-        normal, rho, straight = local_normals(xy, spacing_rad, normal_radius_m, planarity)
+        off_line = np.ones(n, dtype=bool)
+        off_line[idx] = False
         if len(lines) > 1:
             # A split point between two lines is their corner, well defined in both axes.
-            split_point = lines.stop[:-1][lines.start[1:] - lines.stop[:-1] == 1]
-            straight[split_point] = False
-        table[COL_NX, :n][straight] = normal[straight].real
-        table[COL_NY, :n][straight] = normal[straight].imag
-        table[COL_RHO, :n][straight] = rho[straight]
-        table[COL_W2, :n][straight] = 0.0
+            off_line[lines.stop[:-1][lines.start[1:] - lines.stop[:-1] == 1]] = False
+        at = np.flatnonzero(off_line)
+        normal, rho, straight = local_normals(xy, spacing_rad, normal_radius_m, planarity, at)
+        at = at[straight]
+        table[COL_NX, at] = normal[straight].real
+        table[COL_NY, at] = normal[straight].imag
+        table[COL_RHO, at] = rho[straight]
+        table[COL_W2, at] = 0.0
         if len(lines):
-            length = lines.stop - lines.start
-            line = np.repeat(np.arange(len(lines)), length)
-            offsets = np.cumsum(length) - length
-            idx = np.arange(int(length.sum())) - np.repeat(offsets - lines.start, length)
             table[COL_NX, idx] = np.cos(lines.alpha_rad)[line]
             table[COL_NY, idx] = np.sin(lines.alpha_rad)[line]
             table[COL_RHO, idx] = lines.rho_m[line]
@@ -241,26 +245,38 @@ class LineIndex:
 
 
 def local_normals(
-    xy: FloatArray, spacing_rad: float, radius_m: float, planarity: float
+    xy: FloatArray,
+    spacing_rad: float,
+    radius_m: float,
+    planarity: float,
+    at: IntArray | None = None,
 ) -> tuple[np.ndarray, FloatArray, BoolArray]:
-    """Each point's surface normal from its neighbours in beam order, where they are straight.
+    """Surface normals of points from their neighbours in beam order, where they are straight.
 
     The window spans at least ±3 beams and about ±1.5° (so ±6 beams of a 0.25° scanner); of it,
     the points within `radius_m` of the centre point are fitted by total least squares.
 
+    Args:
+        xy: (n, 2) points in beam order.
+        spacing_rad: the beam spacing.
+        radius_m, planarity: see Returns.
+        at: the indices of the points wanted (default: all).
+
     Returns:
-        (n,) unit normals as complex numbers, (n,) the distance ρ of each fitted line from the
-        origin along its normal, and (n,) whether the fit is trusted: three points or more whose
-        smaller spread is below `planarity` times the larger (an eigenvalue ratio).
+        For each point wanted: its unit normal as a complex number, the distance ρ of its fitted
+        line from the origin along the normal, and whether the fit is trusted: three points or
+        more whose smaller spread is below `planarity` times the larger (an eigenvalue ratio).
     """
     n = xy.shape[0]
-    if n == 0:
+    centre_i = np.arange(n) if at is None else at
+    if centre_i.size == 0:
         return np.zeros(0, complex), np.zeros(0), np.zeros(0, bool)
     half = max(3, round(math.radians(1.5) / max(spacing_rad, 1e-4)))
     z = xy[:, 0] + 1j * xy[:, 1]
     # Padding beyond either end is NaN: never within the radius.
     padded = np.concatenate((np.full(half, np.nan, complex), z, np.full(half, np.nan, complex)))
-    d = np.lib.stride_tricks.sliding_window_view(padded, 2 * half + 1) - z[:, None]
+    zc = z.take(centre_i)
+    d = padded.take(centre_i[:, None] + np.arange(2 * half + 1)) - zc[:, None]
     near = np.abs(d) < radius_m
     d = np.where(near, d, 0.0)
     count = np.maximum(near.sum(axis=1), 1)
@@ -272,8 +288,7 @@ def local_normals(
     # Eigenvalues (spread ± |moment|) / 2: straight when the smaller is well under the larger.
     straight = (count >= 3) & (spread - np.abs(moment) < planarity * (spread + np.abs(moment)))
     normal = 1j * np.exp(0.5j * np.angle(moment))
-    centre = z + mean
-    rho = (centre * normal.conj()).real
+    rho = ((zc + mean) * normal.conj()).real
     return normal, rho, straight
 
 
