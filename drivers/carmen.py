@@ -25,6 +25,12 @@ FLASER_NO_RETURN_M = 49.9
 
 # "...laser offset in base frame x=0.040 y=0.000 th=0.0000" in the rebuilt logs' header.
 _OFFSET_RE = re.compile(r"laser offset in base frame x=(\S+) y=(\S+) th=(\S+)")
+# CARMEN's parameters for the same: forward, left (m) and yaw (rad) of the laser on the robot.
+_OFFSET_PARAMS = (
+    "robot_frontlaser_offset",
+    "robot_frontlaser_side_offset",
+    "robot_frontlaser_angular_offset",
+)
 
 
 class LogError(ValueError):
@@ -69,16 +75,28 @@ def _open_text(path: Path) -> IO[str]:
 
 
 def read_laser_offset(path: str | Path) -> Pose2 | None:
-    """The laser offset stated in a log's header comments, if any."""
+    """The front laser's offset on the robot as the log states it before its first scan, if it
+    does: CARMEN's `PARAM robot_frontlaser_offset` (and `_side_offset`, `_angular_offset`) lines,
+    or the header comment of the rebuilt benchmark logs."""
+    param: dict[str, float] = {}
     with _open_text(Path(path)) as f:
         for line in f:
-            if not line.startswith("#"):
+            if line.startswith(("FLASER ", "ROBOTLASER1 ")):
                 break
-            match = _OFFSET_RE.search(line)
+            match = _OFFSET_RE.search(line) if line.startswith("#") else None
             if match:
                 x, y, th = (float(v) for v in match.groups())
                 return Pose2(x, y, th)
-    return None
+            fields = line.split()
+            if len(fields) >= 3 and fields[0] == "PARAM" and fields[1] in _OFFSET_PARAMS:
+                try:
+                    param[fields[1]] = float(fields[2])
+                except ValueError:
+                    raise LogError(f"{path}: bad {fields[1]}: {fields[2]!r}") from None
+    if not param:
+        return None
+    x, y, th = (param.get(name, 0.0) for name in _OFFSET_PARAMS)
+    return Pose2(x, y, th)
 
 
 def iter_log(path: str | Path, *, sweep_s: float = 0.0) -> Iterator[LogScan]:
@@ -120,6 +138,9 @@ def _parse_flaser(fields: list[str], sweep_s: float) -> LogScan:
     if ranges.shape[0] != n:
         raise ValueError(f"{n} readings announced, {ranges.shape[0]} present")
     rest = fields[2 + n :]
+    # CARMEN writes the laser's pose, then the robot's; where the two are the same (the
+    # classic logs: raw odometry twice) the line says nothing of the laser's offset.
+    laser = Pose2(float(rest[0]), float(rest[1]), float(rest[2]))
     odom = Pose2(float(rest[3]), float(rest[4]), float(rest[5]))
     stamp_s = float(rest[6])
     scan = Scan.from_ranges(
@@ -129,7 +150,7 @@ def _parse_flaser(fields: list[str], sweep_s: float) -> LogScan:
         max_range_m=FLASER_NO_RETURN_M,
         time_offsets_s=_offsets(n, sweep_s),
     )
-    return LogScan(stamp_s, scan, odom)
+    return LogScan(stamp_s, scan, odom, None if laser == odom else odom.between(laser))
 
 
 def _parse_robotlaser1(fields: list[str], sweep_s: float) -> LogScan:

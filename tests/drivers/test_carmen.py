@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from drivers.carmen import LogError, flaser_angles_rad, iter_log, read_laser_offset, read_relations
+from estimator.types import Pose2
 
 
 def flaser(ranges: list[float], pose: tuple[float, float, float], stamp: float) -> str:
@@ -43,6 +44,33 @@ class TestFlaser:
         assert scans[0].scan.valid.sum() == 179 and not scans[0].scan.valid[-1]
         assert scans[1].odom_robot.x_m == pytest.approx(1.1)
         assert read_laser_offset(path).x_m == pytest.approx(0.04)  # type: ignore[union-attr]
+
+    def test_carmen_param_lines_and_a_distinct_laser_pose_give_the_offset(
+        self, tmp_path: Path
+    ) -> None:
+        """CARMEN's PARAM robot_frontlaser_* lines state the offset; a FLASER line whose laser
+        pose differs from its robot pose carries it per scan (inv(robot) ∘ laser); where the two
+        poses are equal, the line says nothing (None) and the PARAM offset stands."""
+        path = tmp_path / "carmen.log"
+        ranges = " ".join(["2.0"] * 180)
+        path.write_text(
+            "PARAM robot_frontlaser_offset 0.22 host 0\n"
+            "PARAM robot_frontlaser_angular_offset 0.1 host 0\n"
+            f"FLASER 180 {ranges} 1.0 2.0 0.5 1.0 2.0 0.5 5.0 host 0\n"
+            f"FLASER 180 {ranges} 1.22 2.0 0.0 1.0 2.0 0.0 5.2 host 0\n"
+            "PARAM robot_frontlaser_side_offset 9.0 host 0\n"  # after the first scan: ignored
+        )
+        offset = read_laser_offset(path)
+        assert offset == Pose2(0.22, 0.0, 0.1)
+        same, moved = iter_log(path)
+        assert same.laser_offset is None
+        assert moved.laser_offset is not None
+        assert (moved.laser_offset.x_m, moved.laser_offset.y_m) == pytest.approx((0.22, 0.0))
+        path.write_text("PARAM robot_frontlaser_offset abc host 0\n")
+        with pytest.raises(LogError, match="robot_frontlaser_offset"):
+            read_laser_offset(path)
+        path.write_text(f"FLASER 180 {ranges} 0 0 0 0 0 0 1.0 host 0\n")
+        assert read_laser_offset(path) is None
 
     def test_sweep_gives_each_beam_its_time(self, tmp_path: Path) -> None:
         """--sweep-s spreads beam times over the sweep, first beam at 0."""
