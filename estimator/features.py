@@ -11,7 +11,7 @@ from estimator.corners import Corners, find_corners
 from estimator.lines import Lines, fit_lines
 from estimator.params import RobustParams
 from estimator.scan import FloatArray
-from estimator.segments import break_before, is_ring, seam_shift, split
+from estimator.segments import IntArray, break_before, is_ring, seam_shift, split
 
 # Neighbouring lines may be this many points apart (the split point, a dropped short run).
 MAX_POINTS_BETWEEN = 2
@@ -26,12 +26,17 @@ class Features:
         lines: straight segments, in point order.
         corners: corners between neighbouring lines.
         spacing_rad: the beam spacing.
+        shift: how far the input points were rolled to give `xy` (a full-turn scan starts at a
+            range break).
+        neighbours: the (first, second) line indices tried as corners.
     """
 
     xy: FloatArray
     lines: Lines
     corners: Corners
     spacing_rad: float
+    shift: int
+    neighbours: tuple[IntArray, IntArray]
 
     def index(self, params: RobustParams) -> LineIndex:
         """The points binned by bearing, for projective association (built for keyframes only:
@@ -65,6 +70,7 @@ def extract(
         xy, angles_rad, params.breakpoint_lambda_rad, params.range_sigma_m, ring=ring
     )
     closed = False  # a ring with no break at its (rolled) start: last and first lines meet
+    shift = 0
     if ring:
         shift = seam_shift(xy, breaks)
         if shift:
@@ -94,7 +100,24 @@ def extract(
     n = xy.shape[0]
     if closed and len(lines) > 2 and lines.start[0] + n - lines.stop[-1] <= MAX_POINTS_BETWEEN:
         first, second = np.append(first, len(lines) - 1), np.append(second, 0)
-    corners = find_corners(
+    corners = _corners(lines, first, second, params)
+    return Features(xy, lines, corners, spacing_rad, shift, (first, second))
+
+
+def refit(features: Features, xy: FloatArray, params: RobustParams) -> Features:
+    """The features of the same scan with its points moved a little (deskewed again): the
+    segmentation is kept, the lines and corners are fitted afresh to the points `xy` (in the
+    input order that `features` was extracted from)."""
+    if features.shift:
+        xy = np.roll(xy, -features.shift, axis=0)
+    old = features.lines
+    lines = fit_lines(xy, old.start, old.stop, params.range_sigma_m)
+    corners = _corners(lines, *features.neighbours, params)
+    return Features(xy, lines, corners, features.spacing_rad, features.shift, features.neighbours)
+
+
+def _corners(lines: Lines, first: IntArray, second: IntArray, params: RobustParams) -> Corners:
+    return find_corners(
         lines,
         first,
         second,
@@ -102,4 +125,3 @@ def extract(
         params.corner_max_gap_m,
         params.corner_sigma_floor_m,
     )
-    return Features(xy, lines, corners, spacing_rad)

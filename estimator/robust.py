@@ -17,7 +17,7 @@ import numpy as np
 from estimator.association import consistent_pairs, match_corners, rotation_from_lines
 from estimator.covariance import covariance_from_information, rotate_covariance
 from estimator.deskew import deskew
-from estimator.features import Features, extract
+from estimator.features import Features, extract, refit
 from estimator.keyframe import Keyframe, needs_new_keyframe
 from estimator.motion import ConstantVelocity
 from estimator.params import RobustParams
@@ -117,7 +117,7 @@ class RobustEstimator:
         if needs_new_keyframe(rel, reg.matched / reg.queried, prm):
             # A keyframe keeps the scan as deskewed by its own velocity.
             kf_feats = (
-                extract(deskew(raw, tau, velocity), angles, spacing, prm)
+                refit(feats, deskew(raw, tau, velocity), prm)
                 if redeskewed and tau is not None
                 else feats
             )

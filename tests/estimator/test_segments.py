@@ -7,7 +7,7 @@ import math
 import numpy as np
 from synthetic_scenes import make_scan, polygon, room
 
-from estimator.features import extract
+from estimator.features import extract, refit
 from estimator.params import RobustParams
 from estimator.segments import break_before, is_ring
 from estimator.types import Pose2
@@ -95,3 +95,28 @@ def test_room_lines_lie_on_the_true_walls() -> None:
             for x1, y1, x2, y2 in walls
         )
         assert best < 0.03
+
+
+def test_refit_keeps_the_segmentation_and_refits_moved_points() -> None:
+    """Refitting a full-turn scan (rolled at its seam) to its own points changes nothing; to the
+    points moved a little, it gives the lines and corners a fresh extraction gives."""
+    walls = room()
+    scan = make_scan(walls, Pose2(0.3, -0.2, 0.4), n_beams=360, fov_rad=2 * math.pi, start_rad=0.0)
+    xy = scan.points_xy()
+    angles = scan.angles_rad[scan.valid]
+    spacing = float(np.mean(np.diff(scan.angles_rad)))
+    feats = extract(xy, angles, spacing, PARAMS)
+    assert feats.shift != 0  # the seam case: refit must roll the same way
+    same = refit(feats, xy, PARAMS)
+    np.testing.assert_array_equal(same.xy, feats.xy)
+    np.testing.assert_allclose(same.lines.rho_m, feats.lines.rho_m)
+    np.testing.assert_allclose(same.corners.xy, feats.corners.xy)
+    # Moved by a small rigid motion (2 mm, 0.05°): as a deskew correction would.
+    c, s = math.cos(math.radians(0.05)), math.sin(math.radians(0.05))
+    moved = xy @ np.array([[c, s], [-s, c]]) + [0.002, -0.001]
+    fresh, again = extract(moved, angles, spacing, PARAMS), refit(feats, moved, PARAMS)
+    np.testing.assert_array_equal(again.lines.start, fresh.lines.start)
+    np.testing.assert_allclose(again.lines.alpha_rad, fresh.lines.alpha_rad, atol=1e-12)
+    np.testing.assert_allclose(again.lines.rho_m, fresh.lines.rho_m, atol=1e-12)
+    np.testing.assert_allclose(again.corners.xy, fresh.corners.xy, atol=1e-12)
+    assert not np.allclose(again.corners.xy, feats.corners.xy, atol=1e-4)
