@@ -59,6 +59,11 @@ def main(argv: list[str]) -> int:
         "--data", help="shared data folder (default $LIDARLOC_DATA or ../shared/data)"
     )
     parser.add_argument("--modes", default="robust,paper", help="comma-separated modes")
+    parser.add_argument(
+        "--stages",
+        action="store_true",
+        help="also print where the robust mode's time goes (under cProfile: shares, not times)",
+    )
     args = parser.parse_args(argv)
 
     from drivers.carmen import iter_log
@@ -84,4 +89,49 @@ def main(argv: list[str]) -> int:
             n, median, p99 = _time(mode, scans)
             print(f"{label:34s} {mode:7s} {n:6d} {median:10.3f} {p99:8.3f}")
             sys.stdout.flush()
+    if args.stages:
+        for label, scans in inputs:
+            print(f"\n{label}, robust mode, share of update() time per stage:")
+            for stage, share in _stage_shares(scans):
+                print(f"  {stage:58s} {100.0 * share:5.1f} %")
     return 0
+
+
+# The robust pipeline's steps, by the function that runs each (see estimator/robust.py).
+STAGES = (
+    ("estimator/robust.py", "_points", "valid points"),
+    ("estimator/features.py", "extract", "line and corner extraction (per scan)"),
+    ("estimator/segments.py", "split", "  of which split-and-merge"),
+    ("estimator/features.py", "refit", "refit of a keyframe deskewed again"),
+    ("estimator/robust.py", "_match_corners", "corner matching and RANSAC"),
+    ("estimator/robust.py", "_starts", "starts: rotation vote, corner fit"),
+    ("estimator/robust.py", "_register", "point-to-line registration"),
+    ("estimator/association.py", "lookup", "  of which the projective lookup"),
+    ("estimator/keyframe.py", "of", "keyframe index build"),
+    ("estimator/covariance.py", "covariance_from_information", "covariance"),
+    ("estimator/robust.py", "_accept", "the estimate's message"),
+)
+
+
+def _stage_shares(scans: list[object]) -> list[tuple[str, float]]:
+    """Cumulative time of each stage's function over `update()`'s, under cProfile."""
+    import cProfile
+    import pstats
+
+    from estimator import make_estimator
+
+    est = make_estimator("robust")
+    profile = cProfile.Profile()
+    profile.enable()
+    for scan in scans:
+        est.update(scan)  # type: ignore[arg-type]
+    profile.disable()
+    cumulative: dict[tuple[str, str], float] = {}
+    # pstats keeps (file, line, function) -> (calls, primitive calls, own, cumulative, callers).
+    table = pstats.Stats(profile).stats  # type: ignore[attr-defined]
+    for (file, _line, function), (_cc, _nc, _tt, ct, _callers) in table.items():
+        for suffix, name, _label in (*STAGES, ("estimator/robust.py", "update", "")):
+            if function == name and file.endswith(suffix):
+                cumulative[(suffix, name)] = cumulative.get((suffix, name), 0.0) + ct
+    total = cumulative.get(("estimator/robust.py", "update"), 0.0) or 1.0
+    return [(label, cumulative.get((f, n), 0.0) / total) for f, n, label in STAGES]
