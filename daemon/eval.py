@@ -1,8 +1,9 @@
 """`lidarloc eval LOG --relations FILE`: run the estimator over a recorded log and score it.
 
-Scans are processed in the file's order (the order of acquisition), without the log's odometry;
-the laser-frame trajectory is scored with the relations metric on local (|t2 − t1| ≤ 5 s) and on
-all relations. The log's raw wheel odometry is scored on the same relations for comparison.
+Scans are processed in the file's order (the order of acquisition), without the log's odometry
+unless `--odometry` asks for it as each scan's prediction; the laser-frame trajectory is scored
+with the relations metric on local (|t2 − t1| ≤ 5 s) and on all relations. The log's raw wheel
+odometry is scored on the same relations for comparison.
 """
 
 from __future__ import annotations
@@ -28,6 +29,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         type=float,
         default=0.0,
         help="duration of one sweep, to give each beam its time (0 = instantaneous, as SICK)",
+    )
+    parser.add_argument(
+        "--odometry",
+        action="store_true",
+        help="predict each scan with the log's wheel odometry (default: constant velocity)",
     )
     parser.add_argument("--max-scans", type=int, default=0, help="stop after N scans (0 = all)")
     parser.add_argument("--quiet", action="store_true", help="no progress on stderr")
@@ -59,17 +65,20 @@ def run(args: argparse.Namespace) -> int:
     updated = 0
     started = time.monotonic()
     try:
+        previous: Pose2 | None = None  # the laser's pose by wheel odometry at the last scan
         for item in iter_log(args.log, sweep_s=args.sweep_s):
+            offset = item.laser_offset or header_offset or Pose2()
+            o = item.odom_robot.compose(offset)  # the laser's pose by wheel odometry
+            prior = previous.between(o) if args.odometry and previous is not None else None
+            previous = o
             # Estimator's own time per scan: the update call alone, not the log parsing.
             t0 = time.perf_counter()
-            estimate = estimator.update(item.scan)
+            estimate = estimator.update(item.scan, prior)
             times_s.append(time.perf_counter() - t0)
             updated += estimate.updated
             p = estimate.pose
             stamps.append(item.stamp_s)
             poses.append((p.x_m, p.y_m, p.theta_rad))
-            offset = item.laser_offset or header_offset or Pose2()
-            o = item.odom_robot.compose(offset)  # the laser's pose by wheel odometry
             odom_laser.append((o.x_m, o.y_m, o.theta_rad))
             n = len(stamps)
             if not args.quiet and n % 2000 == 0:
@@ -104,6 +113,7 @@ def run(args: argparse.Namespace) -> int:
     result = {
         "log": str(args.log),
         "mode": args.mode,
+        "odometry_prior": args.odometry,
         "scans": len(stamps),
         "updated": updated,
         "time_ms": {
@@ -134,7 +144,8 @@ def _stat(s: Any) -> dict[str, float]:
 
 def _table(r: dict[str, Any]) -> str:
     lines = [
-        f"{r['log']}  mode={r['mode']}  scans={r['scans']} (updated {r['updated']})",
+        f"{r['log']}  mode={r['mode']}{'  odometry prior' if r['odometry_prior'] else ''}"
+        f"  scans={r['scans']} (updated {r['updated']})",
         f"estimator time per scan: median {r['time_ms']['median']:.3f} ms, "
         f"p99 {r['time_ms']['p99']:.3f} ms",
         f"{'relations':<22}{'n':>6}  {'trans (m) mean ± std':>22}  {'rot (deg) mean ± std':>22}",

@@ -19,8 +19,12 @@ MODES: tuple[Mode, ...] = ("robust", "paper")
 class Estimator(Protocol):
     """A scan-to-pose odometry. One instance follows one sensor; it is not thread-safe."""
 
-    def update(self, scan: Scan) -> PoseEstimate:
-        """Take the next scan (in acquisition order) and return the pose after it."""
+    def update(self, scan: Scan, motion_prior: Pose2 | None = None) -> PoseEstimate:
+        """Take the next scan (in acquisition order) and return the pose after it.
+
+        `motion_prior` is the motion since the previous scan (in the previous laser frame) from
+        another source, such as wheel odometry; it replaces the estimator's own prediction.
+        """
         ...
 
     def reset(self, pose: Pose2 = Pose2()) -> None:  # noqa: B008 (Pose2 is frozen)

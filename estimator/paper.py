@@ -305,8 +305,11 @@ class PaperEstimator:
         self._reference = np.zeros((0, 2))
         self._reference_stamp_ns = None
 
-    def update(self, scan: Scan) -> PoseEstimate:
-        """Take the next scan and return the pose after it; never raises on bad data."""
+    def update(self, scan: Scan, motion_prior: Pose2 | None = None) -> PoseEstimate:
+        """Take the next scan and return the pose after it; never raises on bad data.
+
+        The paper's method predicts nothing, so `motion_prior` is not used.
+        """
         started = time.perf_counter()
         points, angles = self._intersections(scan)
         matches = match_nearest(self._reference, points, self.params.match_gate_m)

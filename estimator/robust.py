@@ -62,12 +62,20 @@ class RobustEstimator:
         self._keyframe = None
         self._motion.reset()
 
-    def update(self, scan: Scan) -> PoseEstimate:
-        """Register `scan` and return the pose after it (never raises on bad data, never NaN)."""
+    def update(self, scan: Scan, motion_prior: Pose2 | None = None) -> PoseEstimate:
+        """Register `scan` and return the pose after it (never raises on bad data, never NaN).
+
+        `motion_prior`, the motion since the last scan from another source (wheel odometry),
+        replaces the constant-velocity prediction where it is finite.
+        """
         t0 = time.perf_counter()
         prm = self.params
-        # Predict with constant velocity.
-        motion = self._motion.predict(scan.stamp_ns)
+        # Predict: with the prior when there is one, else with constant velocity.
+        motion = (
+            motion_prior
+            if motion_prior is not None and motion_prior.is_finite()
+            else self._motion.predict(scan.stamp_ns)
+        )
         predicted = self._pose.compose(motion)
         # Preprocess: the valid points, deskewed into the frame of the first beam.
         raw, angles, tau, spacing = self._points(scan)

@@ -32,8 +32,9 @@ SICK = SensorModel(
 )
 
 
-def write_sim_log(tmp_path: Path, n_scans: int) -> tuple[Path, Path]:
-    """A FLASER log of the simulated warehouse and relations between consecutive truth poses."""
+def write_sim_log(tmp_path: Path, n_scans: int, *, odometry: bool = False) -> tuple[Path, Path]:
+    """A FLASER log of the simulated warehouse and relations between consecutive truth poses;
+    with `odometry`, the true poses stand in for the wheel odometry."""
     sim = Simulator(default_warehouse(), default_trajectory(), SICK, seed=3)
     log, rel = tmp_path / "sim.clf", tmp_path / "sim.relations"
     truth: list[tuple[float, Pose2]] = []
@@ -43,8 +44,10 @@ def write_sim_log(tmp_path: Path, n_scans: int) -> tuple[Path, Path]:
             s = sim.scan(i)
             ranges = [r if v else 81.83 for r, v in zip(s.ranges_m.tolist(), s.valid, strict=True)]
             stamp = 1000.0 + s.start_s
-            odo = "0 0 0 0 0 0"  # the estimator never reads the log's odometry
-            f.write(f"FLASER {len(ranges)} {' '.join(f'{r:.2f}' for r in ranges)} {odo} ")
+            t = s.truth
+            # The estimator reads the log's odometry only with `eval --odometry`.
+            odo = f"{t.x_m} {t.y_m} {t.theta_rad} " * 2 if odometry else "0 0 0 0 0 0 "
+            f.write(f"FLASER {len(ranges)} {' '.join(f'{r:.2f}' for r in ranges)} {odo}")
             f.write(f"{stamp:.6f} sim {s.start_s:.6f}\n")
             truth.append((stamp, s.truth))
     with rel.open("w") as f:
@@ -80,6 +83,17 @@ class TestEvalOnSimulatedLog:
         assert local["rot_deg"]["mean"] < 0.3
         assert set(r["time_ms"]) >= {"median", "p99"}  # type: ignore[arg-type]
         assert len(out.read_text().splitlines()) == 151  # header + one line per scan
+
+    def test_odometry_prior_is_used_when_asked(self, tmp_path: Path) -> None:
+        """With `--odometry` the log's odometry (here the truth) predicts each scan; the JSON
+        says so, the local errors stay small, and the odometry itself scores ~0."""
+        log, rel = write_sim_log(tmp_path, 60, odometry=True)
+        r = run_eval(str(log), "--relations", str(rel), "--odometry")
+        assert r["odometry_prior"] is True and r["scans"] == 60
+        local = r["local"]
+        assert local["trans_m"]["mean"] < 0.02 and local["rot_deg"]["mean"] < 0.3  # type: ignore[index]
+        assert r["odometry"]["local"]["trans_m"]["mean"] < 1e-3  # type: ignore[index]
+        assert run_eval(str(log), "--relations", str(rel))["odometry_prior"] is False
 
     def test_paper_mode_runs_and_stays_finite(self, tmp_path: Path) -> None:
         """Paper mode runs the same log to the end and scores finite numbers."""

@@ -210,3 +210,34 @@ def test_estimates_report_corners_time_and_velocity() -> None:
     assert all(0 < c.angle_rad <= math.pi / 2 + 1e-9 for c in last.corners)
     assert last.compute_s > 0
     assert last.velocity[0] == pytest.approx(0.2, abs=0.02)  # 2 cm per 0.1 s
+
+
+def test_a_motion_prior_replaces_the_constant_velocity_prediction() -> None:
+    """In a corridor (whose axis only the prediction fills) the robot speeds up: with the true
+    motion as the prior the position along the axis follows; with constant velocity it lags."""
+    walls = corridor()
+    box = [*walls, (-1.0, -1.0, -1.0, 1.0)]
+    start = Pose2(0.0, 0.2, 0.0)
+    ends = {}
+    for use_prior in (False, True):
+        est = RobustEstimator()
+        est.reset(start)
+        poses = [start, start.compose(Pose2(0.05, 0.0, 0.0))]
+        est.update(make_scan(box, poses[0], n_beams=360, fov_rad=2 * math.pi, stamp_ns=0))
+        est.update(make_scan(box, poses[1], n_beams=360, fov_rad=2 * math.pi, stamp_ns=PERIOD_NS))
+        for i in range(2, 20):
+            step = Pose2(0.05 + 0.01 * i, 0.0, 0.0)  # accelerating
+            poses.append(poses[-1].compose(step))
+            scan = make_scan(walls, poses[-1], n_beams=180, fov_rad=math.pi, stamp_ns=i * PERIOD_NS)
+            e = est.update(scan, step if use_prior else None)
+            assert_sane(e)
+        ends[use_prior] = pose_error(poses[-1], e.pose)[0]
+    assert ends[True] < 0.02
+    assert ends[False] > 0.5  # constant velocity misses the acceleration along the axis
+    # A non-finite prior is ignored, not propagated.
+    est = RobustEstimator()
+    est.reset(start)
+    est.update(make_scan(box, start, stamp_ns=0))
+    e = est.update(make_scan(box, start, stamp_ns=PERIOD_NS), Pose2(math.nan, 0.0, math.inf))
+    assert_sane(e)
+    assert e.updated and pose_error(start, e.pose)[0] < 0.01
