@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import json
+import shutil
+import subprocess
 import threading
 import time
 from pathlib import Path
@@ -89,3 +91,38 @@ def daemon_config(
         extra,
     ]
     return "\n".join(lines) + "\n"
+
+
+def zenoh_cli() -> str | None:
+    """The `zenoh` command-line tool (zenoh-cli, a test dependency), if installed."""
+    return shutil.which("zenoh", path=str(Path(ROOT, ".venv", "bin"))) or shutil.which("zenoh")
+
+
+def zenoh_cli_get(cli: str, endpoint: str, key: str, decoder: str) -> dict[str, Any]:
+    """`zenoh get` of `key` with the shipped loopback client config pointed at `endpoint`, the
+    payload decoded by `decoder`: the first reply's value, parsed from its JSON line."""
+    out = subprocess.run(
+        [
+            "timeout",
+            "20",
+            cli,
+            "--config",
+            str(ROOT / "deploy/zenoh/cli-client.json5"),
+            "--cfg",
+            f'connect/endpoints:["{endpoint}"]',
+            "get",
+            "-s",
+            key,
+            "--decoder",
+            decoder,
+            "--line",
+            "{value}",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=30,
+    )
+    assert out.returncode == 0, out.stderr
+    line = next(line for line in out.stdout.splitlines() if line.strip().startswith("{"))
+    value: dict[str, Any] = json.loads(line)
+    return value

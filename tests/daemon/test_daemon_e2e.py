@@ -7,19 +7,24 @@ tests run in file order and the device unplug test comes last.
 from __future__ import annotations
 
 import itertools
-import json
 import math
 import os
-import shutil
-import subprocess
 import time
 from collections.abc import Iterator
 from dataclasses import dataclass
-from pathlib import Path
 
 import pytest
 import zenoh
-from _support import ROOT, Collector, DaemonProcess, client_session, daemon_config, poll, query
+from _support import (
+    Collector,
+    DaemonProcess,
+    client_session,
+    daemon_config,
+    poll,
+    query,
+    zenoh_cli,
+    zenoh_cli_get,
+)
 from harness import free_port
 
 from drivers.fake import SimDevice, make_fake
@@ -144,33 +149,10 @@ class TestStream:
 
     def test_zenoh_cli_decodes_a_pose(self, rig: Rig) -> None:
         """The `zenoh` tool with the shipped loopback client config reads a pose as JSON."""
-        cli = shutil.which("zenoh", path=str(Path(ROOT, ".venv", "bin"))) or shutil.which("zenoh")
+        cli = zenoh_cli()
         if cli is None:
             pytest.skip("the zenoh CLI (zenoh-cli, a test dependency) is not installed")
-        out = subprocess.run(
-            [
-                "timeout",
-                "20",
-                cli,
-                "--config",
-                str(ROOT / "deploy/zenoh/cli-client.json5"),
-                "--cfg",
-                f'connect/endpoints:["{rig.endpoint}"]',
-                "get",
-                "-s",
-                KEYS.pose,
-                "--decoder",
-                "json",
-                "--line",
-                "{value}",
-            ],
-            capture_output=True,
-            text=True,
-            timeout=30,
-        )
-        assert out.returncode == 0, out.stderr
-        line = next(line for line in out.stdout.splitlines() if line.strip().startswith("{"))
-        pose = json.loads(line)
+        pose = zenoh_cli_get(cli, rig.endpoint, KEYS.pose, "json")
         assert pose["kind"] == "pose" and pose["robot"] == "r1" and math.isfinite(pose["x"])
 
 

@@ -3,13 +3,21 @@
 from __future__ import annotations
 
 import json
-import shutil
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
-from _support import ROOT, DaemonProcess, client_session, daemon_config, poll, query
+from _support import (
+    ROOT,
+    DaemonProcess,
+    client_session,
+    daemon_config,
+    poll,
+    query,
+    zenoh_cli,
+    zenoh_cli_get,
+)
 from harness import free_port
 
 from protocol import Pose, robot_keys
@@ -56,32 +64,9 @@ def test_echo_prints_decoded_msgpack_messages(tmp_path: Path) -> None:
         assert all(line["key"].startswith("robots/m1/lidarloc/") for line in lines)
 
         # The `zenoh` tool reads the same wire through our msgpack decoder plugin.
-        cli = shutil.which("zenoh", path=str(Path(ROOT, ".venv", "bin"))) or shutil.which("zenoh")
+        cli = zenoh_cli()
         if cli is not None:
-            got = subprocess.run(
-                [
-                    "timeout",
-                    "20",
-                    cli,
-                    "--config",
-                    str(ROOT / "deploy/zenoh/cli-client.json5"),
-                    "--cfg",
-                    f'connect/endpoints:["{endpoint}"]',
-                    "get",
-                    "-s",
-                    robot_keys("m1").pose,
-                    "--decoder",
-                    "msgpack",
-                    "--line",
-                    "{value}",
-                ],
-                capture_output=True,
-                text=True,
-                timeout=30,
-            )
-            assert got.returncode == 0, got.stderr
-            line = next(x for x in got.stdout.splitlines() if x.strip().startswith("{"))
-            assert json.loads(line)["kind"] == "pose"
+            assert zenoh_cli_get(cli, endpoint, robot_keys("m1").pose, "msgpack")["kind"] == "pose"
     finally:
         assert daemon.stop() == 0
 
