@@ -233,9 +233,9 @@ class LineIndex:
         bins = ((np.angle(xy) + np.pi) * (1.0 / self.bin_width_rad)).astype(np.intp)
         if nearest_of_three:
             cand = self.candidates.take(bins, axis=0)
-            dz = self.xy.take(cand) - xy[:, None]
-            dist2 = (dz * dz.conj()).real  # cheaper than abs (no hypot)
-            best = cand.ravel().take(dist2.argmin(axis=1) + np.arange(0, 3 * xy.shape[0], 3))
+            # |complex| is one vectorised call here, cheaper than the squared norm's three.
+            dist = np.abs(self.xy.take(cand) - xy[:, None])
+            best = cand.ravel().take(dist.argmin(axis=1) + np.arange(0, 3 * xy.shape[0], 3))
         else:
             best = self.nearest.take(bins)
         return np.asarray(self.table.take(best, axis=1))

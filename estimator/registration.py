@@ -85,7 +85,7 @@ def register(
     """
     n_iter = params.icp_iterations
     sigma2 = params.range_sigma_m**2
-    gates, kernels = _schedule(params)
+    gates, kernels = _schedule(params.icp_gate_m, params.icp_kernel_m, n_iter)
     steps = list(iterations if iterations is not None else range(n_iter))
     n = query_xy.shape[0]
     # The points as complex numbers x + iy (a free view): rotating and moving them is then
@@ -94,11 +94,11 @@ def register(
     # The clutter points' second residual (along y): Jacobian (0, 1, (Rq)_x), residual r₂.
     second = np.zeros((4, n))
     second[1] = 1.0
-    x_m, y_m, theta = (float(v) for v in x0)
+    x_m, y_m, theta = x0.tolist()
     # The 3×3 algebra of an iteration runs in plain floats: numpy's per-call cost would be
     # most of it.
     (p00, p01, p02), (_, p11, p12), (_, _, p22) = prior_info.tolist()
-    px0, py0, pth0 = (float(v) for v in x_prior)
+    px0, py0, pth0 = x_prior.tolist()
     h_geo = (0.0,) * 9
     weight = np.zeros(n)
     sum_wr2 = 0.0
@@ -119,9 +119,7 @@ def register(
         d2 = r * r + r2 * r2
         # Cauchy IRLS weight in units of the nominal point noise, zero beyond the gate:
         # 1 / (σ² (1 + d²/k²)).
-        weight = np.where(d2 < gates[it] ** 2, row[COL_W], 0.0) / (
-            d2 * (sigma2 / kernels[it] ** 2) + sigma2
-        )
+        weight = (row[COL_W] * (d2 < gates[it] ** 2)) / (d2 * (sigma2 / kernels[it] ** 2) + sigma2)
         lhs = row[:4]
         hg = ((lhs * weight) @ lhs.T + (second * (weight * w2)) @ second.T).tolist()
         (h00, h01, h02, g0), (_, h11, h12, g1), (_, _, h22, g2), (_, _, _, sum_wr2) = hg
@@ -217,14 +215,12 @@ class CornerTerms:
         return s00, s01, w0, s11, w1, h22, g0, g1, g2
 
 
-_SCHEDULES: dict[RobustParams, tuple[list[float], list[float]]] = {}
-
-
-def _schedule(params: RobustParams) -> tuple[list[float], list[float]]:
-    """Gate and kernel per iteration, shrinking geometrically (cached per parameter set)."""
-    if params not in _SCHEDULES:
-        n = params.icp_iterations
-        gates = np.geomspace(params.icp_gate_m[0], params.icp_gate_m[1], n).tolist()
-        kernels = np.geomspace(params.icp_kernel_m[0], params.icp_kernel_m[1], n).tolist()
-        _SCHEDULES[params] = (gates, kernels)
-    return _SCHEDULES[params]
+def _schedule(
+    gate_m: tuple[float, float], kernel_m: tuple[float, float], n: int
+) -> tuple[list[float], list[float]]:
+    """Gate and kernel per iteration, shrinking geometrically from the first to the last."""
+    steps = [k / (n - 1) for k in range(n)] if n > 1 else [0.0]
+    return (
+        [gate_m[0] * (gate_m[1] / gate_m[0]) ** f for f in steps],
+        [kernel_m[0] * (kernel_m[1] / kernel_m[0]) ** f for f in steps],
+    )

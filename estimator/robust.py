@@ -52,6 +52,11 @@ class RobustEstimator:
 
     def __init__(self, params: RobustParams | None = None) -> None:
         self.params = params if params is not None else RobustParams()
+        prm = self.params
+        # The prediction's information in the registration, fixed by the parameters.
+        self._prior_info = np.diag(
+            [prm.prior_sigma_m**-2, prm.prior_sigma_m**-2, prm.prior_sigma_rad**-2]
+        )
         self._motion = ConstantVelocity()
         self._pose = Pose2()
         self._keyframe: Keyframe | None = None
@@ -185,7 +190,7 @@ class RobustEstimator:
         iterations; the best-supported one continues to the end of the schedule. With
         `last_iterations`, only that many of the narrowest iterations run (a refinement)."""
         prm = self.params
-        prior = self._prior_info()
+        prior = self._prior_info
         # Dense scans are thinned on the query side (the reference keeps every point).
         query = xy[:: -(-xy.shape[0] // prm.max_query_points)]
         corners = CornerTerms(pairs.src, pairs.dst, pairs.info)
@@ -247,10 +252,6 @@ class RobustEstimator:
             prm.rotation_sigma_rad,
         )
         return out
-
-    def _prior_info(self) -> FloatArray:
-        prm = self.params
-        return np.diag([prm.prior_sigma_m**-2, prm.prior_sigma_m**-2, prm.prior_sigma_rad**-2])
 
     def _accept(
         self,
