@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 import time
 from pathlib import Path
@@ -28,7 +29,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--sweep-s",
         type=float,
         default=0.0,
-        help="duration of one sweep, to give each beam its time (0 = instantaneous, as SICK)",
+        help="duration of one sweep, to give each beam its time, centred on the stamp "
+        "(negative: from the last beam to the first; 0 = instantaneous, as SICK nearly is)",
+    )
+    parser.add_argument(
+        "--interlace",
+        type=int,
+        default=1,
+        help="sweeps interleaved in one scan, a mirror revolution apart (SICK LMS at 0.5°: 2)",
     )
     parser.add_argument(
         "--odometry",
@@ -47,8 +55,14 @@ def run(args: argparse.Namespace) -> int:
     from estimator.metrics import RelationScore, score
     from estimator.types import Pose2
 
-    if args.sweep_s < 0 or args.max_scans < 0:
-        print("lidarloc eval: --sweep-s and --max-scans must be ≥ 0", file=sys.stderr)
+    if not math.isfinite(args.sweep_s) or args.max_scans < 0 or args.interlace < 1:
+        print(
+            "lidarloc eval: --sweep-s must be finite, --max-scans ≥ 0, --interlace ≥ 1",
+            file=sys.stderr,
+        )
+        return 2
+    if args.interlace > 1 and args.sweep_s == 0.0:
+        print("lidarloc eval: --interlace needs the sweep time (--sweep-s)", file=sys.stderr)
         return 2
     try:
         relations = read_relations(args.relations)
@@ -66,7 +80,7 @@ def run(args: argparse.Namespace) -> int:
     started = time.monotonic()
     try:
         previous: Pose2 | None = None  # the laser's pose by wheel odometry at the last scan
-        for item in iter_log(args.log, sweep_s=args.sweep_s):
+        for item in iter_log(args.log, sweep_s=args.sweep_s, interlace=args.interlace):
             offset = item.laser_offset or header_offset or Pose2()
             o = item.odom_robot.compose(offset)  # the laser's pose by wheel odometry
             prior = previous.between(o) if args.odometry and previous is not None else None
@@ -114,6 +128,8 @@ def run(args: argparse.Namespace) -> int:
         "log": str(args.log),
         "mode": args.mode,
         "odometry_prior": args.odometry,
+        "sweep_s": args.sweep_s,
+        "interlace": args.interlace,
         "scans": len(stamps),
         "updated": updated,
         "time_ms": {
@@ -143,9 +159,11 @@ def _stat(s: Any) -> dict[str, float]:
 
 
 def _table(r: dict[str, Any]) -> str:
+    timing = f"  sweep {r['sweep_s']} s" if r["sweep_s"] else ""
+    timing += f" ×{r['interlace']} interlaced" if r["interlace"] > 1 else ""
     lines = [
         f"{r['log']}  mode={r['mode']}{'  odometry prior' if r['odometry_prior'] else ''}"
-        f"  scans={r['scans']} (updated {r['updated']})",
+        f"{timing}  scans={r['scans']} (updated {r['updated']})",
         f"estimator time per scan: median {r['time_ms']['median']:.3f} ms, "
         f"p99 {r['time_ms']['p99']:.3f} ms",
         f"{'relations':<22}{'n':>6}  {'trans (m) mean ± std':>22}  {'rot (deg) mean ± std':>22}",

@@ -99,13 +99,15 @@ def read_laser_offset(path: str | Path) -> Pose2 | None:
     return Pose2(x, y, th)
 
 
-def iter_log(path: str | Path, *, sweep_s: float = 0.0) -> Iterator[LogScan]:
+def iter_log(path: str | Path, *, sweep_s: float = 0.0, interlace: int = 1) -> Iterator[LogScan]:
     """Yield the log's laser readings in file order.
 
     Args:
         path: a `.clf`/`.log` file, or the same gzip-compressed.
-        sweep_s: the duration of one sweep; each beam then gets its time offset (CARMEN has no
-            per-beam times, and the SICK scanners of the classic logs are nearly instantaneous).
+        sweep_s: the duration of one sweep across the field of view; each beam then gets its
+            time (see `beam_offsets_s`). Negative: the sweep runs from the last beam to the
+            first. 0: no beam times (CARMEN has none, and SICK scanners nearly are instant).
+        interlace: the number of sweeps a scan interleaves (a SICK LMS 2xx at 0.5°: 2).
 
     Raises:
         LogError: a malformed FLASER or ROBOTLASER1 line (with its line number).
@@ -120,18 +122,37 @@ def iter_log(path: str | Path, *, sweep_s: float = 0.0) -> Iterator[LogScan]:
             else:
                 continue
             try:
-                yield parse(line.split(), sweep_s)
+                yield parse(line.split(), sweep_s, interlace)
             except (ValueError, IndexError) as exc:
                 raise LogError(f"{path}:{lineno}: bad {line.split()[0]} line: {exc}") from None
 
 
-def _offsets(n: int, sweep_s: float) -> FloatArray | None:
-    if sweep_s <= 0.0:
+def beam_offsets_s(angles_rad: FloatArray, sweep_s: float, interlace: int = 1) -> FloatArray | None:
+    """Each beam's time relative to the scan's stamp, for a scanner with a spinning mirror.
+
+    The mirror passes beam i of n at the fraction i/n of a sweep of `sweep_s`. A scan that
+    interleaves K sweeps (a SICK LMS 2xx at 0.5° or 0.25°: 2 or 4, each shifted by one beam)
+    takes beam i in sweep i mod K, one mirror revolution (`sweep_s` · 2π / field of view)
+    after the previous sweep. CARMEN stamps do not say which beam they belong to: the times
+    are centred on the stamp, the scan's middle, which is also when the raw scan is taken to
+    be by anyone matching it undeskewed (the logs' reference poses).
+
+    Returns:
+        (n,) offsets in seconds, or None when `sweep_s` is 0.
+    """
+    n = angles_rad.shape[0]
+    if sweep_s == 0.0 or n == 0:
         return None
-    return np.linspace(0.0, sweep_s, n, endpoint=False)
+    i = np.arange(n, dtype=np.float64)
+    offsets = sweep_s * i / n
+    if interlace > 1 and n > 1:
+        fov_rad = abs(float(angles_rad[-1] - angles_rad[0])) * n / (n - 1)
+        revolution_s = abs(sweep_s) * math.tau / fov_rad
+        offsets += (np.arange(n) % interlace) * revolution_s
+    return np.asarray(offsets - offsets.mean())
 
 
-def _parse_flaser(fields: list[str], sweep_s: float) -> LogScan:
+def _parse_flaser(fields: list[str], sweep_s: float, interlace: int) -> LogScan:
     # FLASER n r_1 … r_n x y theta odom_x odom_y odom_theta ipc_ts host logger_ts
     n = int(fields[1])
     ranges = np.array(fields[2 : 2 + n], dtype=np.float64)
@@ -143,17 +164,18 @@ def _parse_flaser(fields: list[str], sweep_s: float) -> LogScan:
     laser = Pose2(float(rest[0]), float(rest[1]), float(rest[2]))
     odom = Pose2(float(rest[3]), float(rest[4]), float(rest[5]))
     stamp_s = float(rest[6])
+    angles_rad = flaser_angles_rad(n)
     scan = Scan.from_ranges(
         round(stamp_s * 1e9),
-        flaser_angles_rad(n),
+        angles_rad,
         ranges,
         max_range_m=FLASER_NO_RETURN_M,
-        time_offsets_s=_offsets(n, sweep_s),
+        time_offsets_s=beam_offsets_s(angles_rad, sweep_s, interlace),
     )
     return LogScan(stamp_s, scan, odom, None if laser == odom else odom.between(laser))
 
 
-def _parse_robotlaser1(fields: list[str], sweep_s: float) -> LogScan:
+def _parse_robotlaser1(fields: list[str], sweep_s: float, interlace: int) -> LogScan:
     # ROBOTLASER1 type start_angle fov res max_range accuracy remission_mode n r… n_rem rem…
     #   laser_x laser_y laser_theta robot_x robot_y robot_theta tv rv fsd ssd turn_axis ipc host ts
     start_rad, res_rad, max_range_m = float(fields[2]), float(fields[4]), float(fields[5])
@@ -164,12 +186,13 @@ def _parse_robotlaser1(fields: list[str], sweep_s: float) -> LogScan:
     laser = Pose2(float(rest[0]), float(rest[1]), float(rest[2]))
     robot = Pose2(float(rest[3]), float(rest[4]), float(rest[5]))
     stamp_s = float(rest[11])
+    angles_rad = start_rad + res_rad * np.arange(n, dtype=np.float64)
     scan = Scan.from_ranges(
         round(stamp_s * 1e9),
-        start_rad + res_rad * np.arange(n, dtype=np.float64),
+        angles_rad,
         ranges,
         max_range_m=max_range_m if max_range_m > 0 else FLASER_NO_RETURN_M,
-        time_offsets_s=_offsets(n, sweep_s),
+        time_offsets_s=beam_offsets_s(angles_rad, sweep_s, interlace),
     )
     return LogScan(stamp_s, scan, robot, laser_offset=robot.between(laser))
 

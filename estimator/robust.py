@@ -110,7 +110,7 @@ class RobustEstimator:
             implied = self._motion.implied_velocity(
                 self._pose.between(kf.pose.compose(_pose(reg.x))), scan.stamp_ns
             )
-            if _bend_m(velocity, implied, float(tau.max())) > prm.range_sigma_m:
+            if _bend_m(velocity, implied, float(np.abs(tau).max())) > prm.range_sigma_m:
                 velocity, redeskewed = implied, True
                 reg = self._register(deskew(raw, tau, velocity), kf, [reg.x], x_pred, pairs, 2)
         if reg.matched < prm.min_points or not np.all(np.isfinite(reg.info_geometry)):
@@ -323,9 +323,10 @@ def _usable(feats: Features, min_points: int) -> bool:
     return n_lines == 1 and feats.xy.shape[0] - on_lines >= min_points
 
 
-def _bend_m(a: tuple[float, float, float], b: tuple[float, float, float], sweep_s: float) -> float:
-    """How far points at 10 m move over a sweep when deskewed with velocity b instead of a."""
-    return sweep_s * (math.hypot(a[0] - b[0], a[1] - b[1]) + 10.0 * abs(a[2] - b[2]))
+def _bend_m(a: tuple[float, float, float], b: tuple[float, float, float], tau_s: float) -> float:
+    """How far points at 10 m, `tau_s` from the scan's stamp, move when deskewed with velocity
+    b instead of a."""
+    return tau_s * (math.hypot(a[0] - b[0], a[1] - b[1]) + 10.0 * abs(a[2] - b[2]))
 
 
 def _pose(x: FloatArray) -> Pose2:

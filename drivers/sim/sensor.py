@@ -35,6 +35,8 @@ class SensorModel:
         clockwise: the sensor sweeps clockwise seen from above (laser-frame angle decreasing).
         range_resolution_m: the device's range unit (what its protocol can express); measured
             ranges are whole multiples of it. 0 leaves them unquantised.
+        interlace: sweeps interleaved in one scan (a SICK LMS 2xx at 0.5°: 2): beam i is taken
+            in revolution i mod `interlace`, so neighbouring beams are a revolution apart.
     """
 
     name: str
@@ -48,6 +50,7 @@ class SensorModel:
     dropout_prob: float
     clockwise: bool = False
     range_resolution_m: float = 0.001
+    interlace: int = 1
 
     def __post_init__(self) -> None:
         if self.n_beams < 2 or not 0.0 < self.fov_rad <= TWO_PI + 1e-12:
@@ -56,6 +59,8 @@ class SensorModel:
             raise ValueError(f"{self.name}: need rate_hz > 0 and 0 <= min_range < max_range")
         if self.range_sigma_m < 0.0 or not 0.0 <= self.dropout_prob <= 1.0:
             raise ValueError(f"{self.name}: need range_sigma_m >= 0 and dropout_prob in [0, 1]")
+        if self.interlace < 1:
+            raise ValueError(f"{self.name}: need interlace >= 1")
         if self.range_resolution_m < 0.0:
             raise ValueError(f"{self.name}: need range_resolution_m >= 0")
 
@@ -85,7 +90,8 @@ class SensorModel:
 
     def beam_offsets_s(self) -> FloatArray:
         """Time of each beam since the scan's first beam, seconds."""
-        return np.arange(self.n_beams, dtype=np.float64) * self.beam_period_s
+        i = np.arange(self.n_beams)
+        return i * self.beam_period_s + (i % self.interlace) / self.rate_hz
 
 
 SENSORS: dict[str, SensorModel] = {

@@ -32,26 +32,58 @@ SICK = SensorModel(
 )
 
 
-def write_sim_log(tmp_path: Path, n_scans: int, *, odometry: bool = False) -> tuple[Path, Path]:
-    """A FLASER log of the simulated warehouse and relations between consecutive truth poses;
-    with `odometry`, the true poses stand in for the wheel odometry."""
-    sim = Simulator(default_warehouse(), default_trajectory(), SICK, seed=3)
+# A SICK LMS 2xx at 0.5°: 361 beams over 180°, its mirror at 75 Hz, each scan two interleaved
+# sweeps a revolution (13.3 ms) apart; logged at 5 Hz (every 15th revolution).
+LMS_INTERLACED = SensorModel(
+    name="lms-0.5deg",
+    n_beams=361,
+    fov_rad=math.pi,
+    first_angle_rad=-math.pi / 2,
+    rate_hz=75.0,
+    min_range_m=0.1,
+    max_range_m=30.0,
+    range_sigma_m=0.01,
+    dropout_prob=0.01,
+    range_resolution_m=0.01,
+    interlace=2,
+)
+
+
+def write_sim_log(
+    tmp_path: Path,
+    n_scans: int,
+    *,
+    odometry: bool = False,
+    sensor: SensorModel = SICK,
+    every: int = 1,
+    drift: bool = False,
+) -> tuple[Path, Path]:
+    """A FLASER log of the simulated warehouse (every `every`-th revolution of `sensor`) and
+    relations between consecutive truth poses (with `drift`, also from the first to each
+    other, to score the drift over the run); with `odometry`, the
+    true poses stand in for the wheel odometry. Each scan is stamped, and its truth taken, at
+    its beams' mean time, as `eval --sweep-s` reads a stamp."""
+    sim = Simulator(default_warehouse(), default_trajectory(), sensor, seed=3)
+    middle_s = float(sensor.beam_offsets_s().mean()) if every > 1 else 0.0
     log, rel = tmp_path / "sim.clf", tmp_path / "sim.relations"
     truth: list[tuple[float, Pose2]] = []
     with log.open("w") as f:
         f.write("# simulated SICK log written by tests/daemon/test_eval.py\n")
         for i in range(n_scans):
-            s = sim.scan(i)
+            s = sim.scan(i * every)
             ranges = [r if v else 81.83 for r, v in zip(s.ranges_m.tolist(), s.valid, strict=True)]
-            stamp = 1000.0 + s.start_s
-            t = s.truth
+            stamp = 1000.0 + s.start_s + middle_s
+            t = sim.truth_laser_pose(s.start_s + middle_s)
             # The estimator reads the log's odometry only with `eval --odometry`.
             odo = f"{t.x_m} {t.y_m} {t.theta_rad} " * 2 if odometry else "0 0 0 0 0 0 "
             f.write(f"FLASER {len(ranges)} {' '.join(f'{r:.2f}' for r in ranges)} {odo}")
             f.write(f"{stamp:.6f} sim {s.start_s:.6f}\n")
-            truth.append((stamp, s.truth))
+            truth.append((stamp, t))
+    pairs = list(itertools.pairwise(truth))
+    if drift:
+        pairs += [(truth[0], later) for later in truth[2:]]
     with rel.open("w") as f:
-        for (t1, p1), (t2, p2) in itertools.pairwise(truth):
+        for (t1, p1), (t2, p2) in pairs:
             d = p1.between(p2)
             f.write(f"{t1:.6f} {t2:.6f} {d.x_m:.6f} {d.y_m:.6f} 0 0 0 {d.theta_rad:.6f}\n")
     return log, rel
@@ -101,6 +133,33 @@ class TestEvalOnSimulatedLog:
         r = run_eval(str(log), "--relations", str(rel), "--mode", "paper")
         assert r["mode"] == "paper" and r["scans"] == 40
         assert math.isfinite(r["all"]["trans_m"]["mean"])  # type: ignore[index]
+
+    def test_interlaced_sweeps_timed_beat_the_instant_scan(self, tmp_path: Path) -> None:
+        """A SICK at 0.5° interleaves two sweeps 13.3 ms apart, so a turning robot sees its
+        odd beams shifted from its even ones. Told so (`--sweep-s`, `--interlace 2`), eval
+        deskews each beam and tracks the simulated truth better, locally and over the run."""
+        log, rel = write_sim_log(tmp_path, 150, sensor=LMS_INTERLACED, every=15, drift=True)
+        sweep_s = LMS_INTERLACED.n_beams * LMS_INTERLACED.beam_period_s
+        instant = run_eval(str(log), "--relations", str(rel))
+        timed = run_eval(
+            str(log), "--relations", str(rel), "--sweep-s", f"{sweep_s}", "--interlace", "2"
+        )
+        assert timed["sweep_s"] == pytest.approx(sweep_s) and timed["interlace"] == 2
+        for block, key in (("local", "rot_deg"), ("all", "trans_m"), ("all", "rot_deg")):
+            assert timed[block][key]["mean"] < 0.9 * instant[block][key]["mean"]  # type: ignore[index]
+
+    def test_bad_timing_options_exit_2(self, tmp_path: Path) -> None:
+        """--interlace without a sweep time, or below 1, is refused with one line."""
+        log, rel = write_sim_log(tmp_path, 2)
+        for args in (["--interlace", "2"], ["--interlace", "0", "--sweep-s", "0.01"]):
+            proc = subprocess.run(
+                [sys.executable, "-m", "daemon", "eval", str(log), "--relations", str(rel), *args],
+                capture_output=True,
+                text=True,
+                timeout=60,
+            )
+            assert proc.returncode == 2, args
+            assert "--interlace" in proc.stderr and "Traceback" not in proc.stderr
 
     def test_missing_file_is_a_clear_error(self, tmp_path: Path) -> None:
         """A missing log exits non-zero with one line naming it, no traceback."""

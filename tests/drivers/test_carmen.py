@@ -9,7 +9,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from drivers.carmen import LogError, flaser_angles_rad, iter_log, read_laser_offset, read_relations
+from drivers.carmen import (
+    LogError,
+    beam_offsets_s,
+    flaser_angles_rad,
+    iter_log,
+    read_laser_offset,
+    read_relations,
+)
+from drivers.sim.sensor import SensorModel
 from estimator.types import Pose2
 
 
@@ -73,13 +81,40 @@ class TestFlaser:
         assert read_laser_offset(path) is None
 
     def test_sweep_gives_each_beam_its_time(self, tmp_path: Path) -> None:
-        """--sweep-s spreads beam times over the sweep, first beam at 0."""
+        """--sweep-s spreads beam times over the sweep in beam order, centred on the stamp;
+        a negative sweep runs from the last beam to the first."""
         path = tmp_path / "log.clf"
         path.write_text(flaser([2.0] * 180, (0, 0, 0), 1.0))
         (item,) = iter_log(path, sweep_s=0.1)
         offsets = item.scan.time_offsets_s
-        assert offsets is not None and offsets[0] == 0.0
-        assert offsets[-1] == pytest.approx(0.1 * 179 / 180)
+        assert offsets is not None and np.all(np.diff(offsets) == pytest.approx(0.1 / 180))
+        assert offsets.mean() == pytest.approx(0.0, abs=1e-12)
+        (reverse,) = iter_log(path, sweep_s=-0.1)
+        assert reverse.scan.time_offsets_s == pytest.approx(offsets[::-1])
+        (instant,) = iter_log(path)
+        assert instant.scan.time_offsets_s is None
+
+    def test_interlaced_beams_are_the_simulated_sensors(self) -> None:
+        """With --interlace, each beam's time is the one the simulator gives an interlaced SICK
+        (up to the centring): the reader and the fake share one model of the mirror."""
+        lms = SensorModel(
+            name="lms",
+            n_beams=361,
+            fov_rad=math.pi,
+            first_angle_rad=-math.pi / 2,
+            rate_hz=75.0,
+            min_range_m=0.1,
+            max_range_m=30.0,
+            range_sigma_m=0.01,
+            dropout_prob=0.0,
+            interlace=2,
+        )
+        truth = lms.beam_offsets_s()
+        got = beam_offsets_s(lms.beam_angles_rad(), lms.n_beams * lms.beam_period_s, 2)
+        assert got is not None
+        assert got == pytest.approx(truth - truth.mean(), abs=1e-9)
+        # Neighbouring beams are a mirror revolution and one beam period apart.
+        assert got[1] - got[0] == pytest.approx(1 / 75 + lms.beam_period_s)
 
     def test_malformed_line_names_its_line(self, tmp_path: Path) -> None:
         """A truncated FLASER line raises LogError naming the file and line."""
