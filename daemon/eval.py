@@ -85,9 +85,11 @@ def run(args: argparse.Namespace) -> int:
             o = item.odom_robot.compose(offset)  # the laser's pose by wheel odometry
             prior = previous.between(o) if args.odometry and previous is not None else None
             previous = o
-            # Estimator's own time per scan: the update call alone, not the log parsing.
+            # Estimator's own time per scan, all of it (update and the work it leaves for
+            # later), not the log parsing.
             t0 = time.perf_counter()
             estimate = estimator.update(item.scan, prior)
+            estimator.finish()
             times_s.append(time.perf_counter() - t0)
             updated += estimate.updated
             p = estimate.pose

@@ -87,8 +87,7 @@ class Worker:
             if item is None:
                 continue
             try:
-                if self._process(item.value, item.discontinuity):
-                    self.pipeline_s.append(time.monotonic() - item.put_s)
+                self._process(item.value, item.discontinuity, item.put_s)
             except Exception as exc:  # an estimator bug on one scan must not stop the daemon
                 self.errors += 1
                 error = f"estimator: {exc}"
@@ -98,7 +97,7 @@ class Worker:
                 self.recent_updated.append(False)
                 self._restart_from(self._last_laser)
 
-    def _process(self, scan: Scan, gap: bool) -> bool:
+    def _process(self, scan: Scan, gap: bool, put_s: float) -> None:
         with self._lock:
             pending, self._pending_pose = self._pending_pose, None
         if pending is not None:
@@ -108,15 +107,15 @@ class Worker:
         discontinuity, self._flag_next = self._flag_next, False
 
         est = self._estimator.update(scan)
-        self.compute_s.append(est.compute_s)
         if not est.pose.is_finite():
+            self.compute_s.append(est.compute_s)
             self.errors += 1
             if self.last_error != NON_FINITE:  # one line per episode, not one per scan
                 log.error("non_finite_pose", seq=self.seq, errors=self.errors)
             self.last_error = NON_FINITE
             self.recent_updated.append(False)
             self._restart_from(self._last_laser)
-            return False
+            return
         self._last_laser = est.pose
         self._first = False
         self.recent_updated.append(est.updated)
@@ -126,7 +125,11 @@ class Worker:
         self.latest_pose = pose
         self.seq += 1
         self._publish(pose, corners)
-        return True
+        self.pipeline_s.append(time.monotonic() - put_s)
+        # The pose is out: now the work the update left for the next (a new keyframe's index).
+        t0 = time.perf_counter()
+        self._estimator.finish()
+        self.compute_s.append(est.compute_s + time.perf_counter() - t0)
 
     def _restart_from(self, laser_pose: Pose2) -> None:
         self._estimator.reset(laser_pose)

@@ -31,6 +31,11 @@ class Estimator(Protocol):
         """Forget the past and continue from `pose` (laser in odom) at the next scan."""
         ...
 
+    def finish(self) -> None:
+        """Do now the work the last update left for the next one (a new keyframe's index), so
+        that a caller can publish the pose first. Optional: `update` does it when it is not."""
+        ...
+
 
 def make_estimator(mode: Mode = "robust") -> Estimator:
     """The estimator for `mode`, with the one set of parameters that serves every log."""

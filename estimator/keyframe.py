@@ -8,7 +8,6 @@ and errors compose only once per keyframe.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 from estimator.association import LineIndex
 from estimator.features import Features
@@ -16,26 +15,40 @@ from estimator.params import RobustParams
 from estimator.types import Pose2
 
 
-@dataclass(frozen=True, slots=True, eq=False)
 class Keyframe:
     """A scan kept as the reference.
+
+    Its point index is built on first use, so that the scan which becomes a keyframe can be
+    published before that work is done (see `RobustEstimator.finish`).
 
     Attributes:
         pose: its laser frame in odom.
         features: its lines and corners.
-        index: its points binned by bearing, for the point-to-line association.
         stamp_ns: its stamp.
     """
 
-    pose: Pose2
-    features: Features
-    index: LineIndex
-    stamp_ns: int
+    __slots__ = ("_index", "_params", "features", "pose", "stamp_ns")
+
+    def __init__(
+        self, pose: Pose2, features: Features, stamp_ns: int, params: RobustParams
+    ) -> None:
+        self.pose = pose
+        self.features = features
+        self.stamp_ns = stamp_ns
+        self._params = params
+        self._index: LineIndex | None = None
 
     @staticmethod
     def of(pose: Pose2, features: Features, stamp_ns: int, params: RobustParams) -> Keyframe:
         """The keyframe of a scan with `features` at `pose`."""
-        return Keyframe(pose, features, features.index(params), stamp_ns)
+        return Keyframe(pose, features, stamp_ns, params)
+
+    @property
+    def index(self) -> LineIndex:
+        """Its points binned by bearing, for the point-to-line association."""
+        if self._index is None:
+            self._index = self.features.index(self._params)
+        return self._index
 
 
 def needs_new_keyframe(rel: Pose2, overlap: float, params: RobustParams) -> bool:

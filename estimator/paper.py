@@ -305,6 +305,9 @@ class PaperEstimator:
         self._reference = np.zeros((0, 2))
         self._reference_stamp_ns = None
 
+    def finish(self) -> None:
+        """Nothing is left over from an update (the reference is the last scan's points)."""
+
     def update(self, scan: Scan, motion_prior: Pose2 | None = None) -> PoseEstimate:
         """Take the next scan and return the pose after it; never raises on bad data.
 

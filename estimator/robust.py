@@ -67,6 +67,12 @@ class RobustEstimator:
         self._keyframe = None
         self._motion.reset()
 
+    def finish(self) -> None:
+        """Build the index of a keyframe the last update made: work the next update would
+        otherwise do first, which a caller can do after publishing the pose."""
+        if self._keyframe is not None:
+            self._keyframe.index  # noqa: B018 (built on first access)
+
     def update(self, scan: Scan, motion_prior: Pose2 | None = None) -> PoseEstimate:
         """Register `scan` and return the pose after it (never raises on bad data, never NaN).
 

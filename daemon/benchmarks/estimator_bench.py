@@ -2,7 +2,8 @@
 
 Runs the 180-beam Intel and 360-beam Freiburg 079 logs (first scans of each; skipped with a
 note when the shared data is absent) and a simulated 1081-beam 270° Hokuyo drive through the
-default warehouse. Times only `update()`, as `lidarloc eval` does, on one core.
+default warehouse. Times the estimator's calls alone (`update()` and `finish()`), as
+`lidarloc eval` does, on one core.
 """
 
 from __future__ import annotations
@@ -34,8 +35,10 @@ def _time(mode: str, scans: Iterable[object]) -> tuple[int, float, float]:
     est = make_estimator(mode)  # type: ignore[arg-type]
     times = []
     for scan in scans:
+        # All of the estimator's work per scan: the update and what it leaves for later.
         t0 = time.perf_counter()
         est.update(scan)  # type: ignore[arg-type]
+        est.finish()
         times.append(time.perf_counter() - t0)
     ms = np.array(times) * 1e3
     return len(ms), float(np.median(ms)), float(np.percentile(ms, 99))
@@ -91,7 +94,7 @@ def main(argv: list[str]) -> int:
             sys.stdout.flush()
     if args.stages:
         for label, scans in inputs:
-            print(f"\n{label}, robust mode, share of update() time per stage:")
+            print(f"\n{label}, robust mode, share of the estimator's time per stage:")
             for stage, share in _stage_shares(scans):
                 print(f"  {stage:58s} {100.0 * share:5.1f} %")
     return 0
@@ -107,14 +110,16 @@ STAGES = (
     ("estimator/robust.py", "_starts", "starts: rotation vote, corner fit"),
     ("estimator/robust.py", "_register", "point-to-line registration"),
     ("estimator/association.py", "lookup", "  of which the projective lookup"),
-    ("estimator/keyframe.py", "of", "keyframe index build"),
+    ("estimator/features.py", "index", "keyframe index build"),
     ("estimator/covariance.py", "covariance_from_information", "covariance"),
     ("estimator/robust.py", "_accept", "the estimate's message"),
 )
+# A scan's whole cost: its update and the work it leaves for later (a keyframe's index).
+TOTAL = (("estimator/robust.py", "update"), ("estimator/robust.py", "finish"))
 
 
 def _stage_shares(scans: list[object]) -> list[tuple[str, float]]:
-    """Cumulative time of each stage's function over `update()`'s, under cProfile."""
+    """Cumulative time of each stage's function over `update()` and `finish()`, under cProfile."""
     import cProfile
     import pstats
 
@@ -125,13 +130,14 @@ def _stage_shares(scans: list[object]) -> list[tuple[str, float]]:
     profile.enable()
     for scan in scans:
         est.update(scan)  # type: ignore[arg-type]
+        est.finish()
     profile.disable()
     cumulative: dict[tuple[str, str], float] = {}
     # pstats keeps (file, line, function) -> (calls, primitive calls, own, cumulative, callers).
     table = pstats.Stats(profile).stats  # type: ignore[attr-defined]
     for (file, _line, function), (_cc, _nc, _tt, ct, _callers) in table.items():
-        for suffix, name, _label in (*STAGES, ("estimator/robust.py", "update", "")):
+        for suffix, name in (*((suffix, name) for suffix, name, _ in STAGES), *TOTAL):
             if function == name and file.endswith(suffix):
                 cumulative[(suffix, name)] = cumulative.get((suffix, name), 0.0) + ct
-    total = cumulative.get(("estimator/robust.py", "update"), 0.0) or 1.0
+    total = sum(cumulative.get(key, 0.0) for key in TOTAL) or 1.0
     return [(label, cumulative.get((f, n), 0.0) / total) for f, n, label in STAGES]

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 import threading
+import time
 
 import numpy as np
 import pytest
@@ -32,6 +33,8 @@ class ScriptedEstimator:
         self.resets: list[Pose2] = []
         self.nan_at, self.raise_at = nan_at, raise_at
         self._fresh = True
+        self.published: list[tuple[Pose, Corners]] = []  # the worker's output, when watched
+        self.finished_after: list[int] = []  # poses already published at each finish()
 
     def update(self, scan: Scan) -> PoseEstimate:
         if scan.seq in self.raise_at:
@@ -43,6 +46,10 @@ class ScriptedEstimator:
             return PoseEstimate(scan.stamp_ns, Pose2(math.nan, 0.0, 0.0))
         cov = np.eye(3) * 1e-4
         return PoseEstimate(scan.stamp_ns, self.pose, velocity=(1.0, 0.0, 0.0), covariance=cov)
+
+    def finish(self) -> None:
+        self.finished_after.append(len(self.published))
+        time.sleep(0.005)  # the leftover work takes time
 
     def reset(self, pose: Pose2 = ORIGIN) -> None:
         self.pose = pose
@@ -103,6 +110,17 @@ class TestWorker:
         for pose, corners in published:
             codec.encode(pose)
             codec.encode(corners)
+
+    def test_leftover_work_runs_after_the_pose_is_out(
+        self, published: list[tuple[Pose, Corners]]
+    ) -> None:
+        """What an update leaves for later (a new keyframe's index) runs once per scan after
+        its pose is published, and counts in the estimator's time."""
+        est = ScriptedEstimator()
+        est.published = published
+        worker = run_worker(est, published, [(scan(i), False) for i in range(3)])
+        assert est.finished_after == [1, 2, 3]
+        assert len(worker.compute_s) == 3 and min(worker.compute_s) >= 0.005
 
     def test_an_exception_costs_one_pose(self, published: list[tuple[Pose, Corners]]) -> None:
         """An estimator exception on one scan is counted; the stream goes on, flagged once."""

@@ -241,3 +241,25 @@ def test_a_motion_prior_replaces_the_constant_velocity_prediction() -> None:
     e = est.update(make_scan(box, start, stamp_ns=PERIOD_NS), Pose2(math.nan, 0.0, math.inf))
     assert_sane(e)
     assert e.updated and pose_error(start, e.pose)[0] < 0.01
+
+
+def test_finish_builds_the_keyframe_index_early_and_changes_nothing() -> None:
+    """`finish()` does after an update the work the next update would do first (a new
+    keyframe's index): the poses are the same, bit for bit, whether a caller calls it or not."""
+    poses = [Pose2(-1.0, 0.0, 0.2)]
+    for _ in range(30):
+        poses.append(poses[-1].compose(Pose2(0.06, 0.0, 0.04)))
+    rng = np.random.default_rng(7)
+    scans = [
+        make_scan(room(), p, stamp_ns=i * PERIOD_NS, rng=rng, n_beams=360, noise_m=0.01)
+        for i, p in enumerate(poses)
+    ]
+    lazy, eager = RobustEstimator(), RobustEstimator()
+    built_early = 0
+    for s in scans:
+        a, b = lazy.update(s), eager.update(s)
+        eager.finish()
+        kf = eager._keyframe
+        built_early += kf is not None and kf._index is not None
+        assert (a.pose, a.covariance.tolist()) == (b.pose, b.covariance.tolist())
+    assert built_early == len(scans)  # every keyframe's index was ready before its first use
