@@ -141,6 +141,20 @@ class TestRobotLaser1:
         assert item.stamp_s == 123.5
         assert item.laser_offset is not None and item.laser_offset.x_m == pytest.approx(0.22)
 
+    def test_interlace_without_a_field_of_view_names_its_line(self, tmp_path: Path) -> None:
+        """Beams all at one angle (res 0) cannot be interlaced sweeps: a LogError with the line,
+        not a division by zero."""
+        line = (
+            "ROBOTLASER1 0 -1.0 2.0 0.0 30.0 0.01 0 3 1.0 2.0 3.0 0 "
+            "0 0 0 0 0 0 0 0 0 0 0 123.5 bag 0\n"
+        )
+        path = tmp_path / "r.log"
+        path.write_text(line)
+        with pytest.raises(LogError, match=r"r.log:1: .*field of view"):
+            list(iter_log(path, sweep_s=0.01, interlace=2))
+        (item,) = iter_log(path, sweep_s=0.01)  # one sweep needs no field of view
+        assert item.scan.time_offsets_s is not None
+
 
 class TestRelationsFile:
     def test_reads_and_skips_comments(self, tmp_path: Path) -> None:
