@@ -10,43 +10,13 @@ import sys
 from pathlib import Path
 
 import pytest
+from sick_models import LMS_INTERLACED, SICK
 
 from drivers.sim.sensor import SensorModel
 from drivers.sim.simulator import Simulator
 from drivers.sim.trajectory import default_trajectory
 from drivers.sim.world import default_warehouse
 from estimator.types import Pose2
-
-# A SICK-like front laser, as in the classic CARMEN logs: 181 beams over 180°, 5 Hz.
-SICK = SensorModel(
-    name="sick",
-    n_beams=181,
-    fov_rad=math.pi,
-    first_angle_rad=-math.pi / 2,
-    rate_hz=5.0,
-    min_range_m=0.1,
-    max_range_m=30.0,
-    range_sigma_m=0.01,
-    dropout_prob=0.01,
-    range_resolution_m=0.01,
-)
-
-
-# A SICK LMS 2xx at 0.5°: 361 beams over 180°, its mirror at 75 Hz, each scan two interleaved
-# sweeps a revolution (13.3 ms) apart; logged at 5 Hz (every 15th revolution).
-LMS_INTERLACED = SensorModel(
-    name="lms-0.5deg",
-    n_beams=361,
-    fov_rad=math.pi,
-    first_angle_rad=-math.pi / 2,
-    rate_hz=75.0,
-    min_range_m=0.1,
-    max_range_m=30.0,
-    range_sigma_m=0.01,
-    dropout_prob=0.01,
-    range_resolution_m=0.01,
-    interlace=2,
-)
 
 
 def write_sim_log(

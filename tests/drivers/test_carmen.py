@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from sick_models import LMS_INTERLACED
 
 from drivers.carmen import (
     LogError,
@@ -17,7 +18,6 @@ from drivers.carmen import (
     read_laser_offset,
     read_relations,
 )
-from drivers.sim.sensor import SensorModel
 from estimator.types import Pose2
 
 
@@ -97,18 +97,7 @@ class TestFlaser:
     def test_interlaced_beams_are_the_simulated_sensors(self) -> None:
         """With --interlace, each beam's time is the one the simulator gives an interlaced SICK
         (up to the centring): the reader and the fake share one model of the mirror."""
-        lms = SensorModel(
-            name="lms",
-            n_beams=361,
-            fov_rad=math.pi,
-            first_angle_rad=-math.pi / 2,
-            rate_hz=75.0,
-            min_range_m=0.1,
-            max_range_m=30.0,
-            range_sigma_m=0.01,
-            dropout_prob=0.0,
-            interlace=2,
-        )
+        lms = LMS_INTERLACED
         truth = lms.beam_offsets_s()
         got = beam_offsets_s(lms.beam_angles_rad(), lms.n_beams * lms.beam_period_s, 2)
         assert got is not None
