@@ -47,7 +47,8 @@ class RobustEstimator:
     """Scan-to-keyframe lidar odometry from lines, corners and points (see the module doc).
 
     Args:
-        params: the one parameter set; the defaults serve every sensor and log.
+        params: the one parameter set, fixed for the estimator's life; the defaults serve
+            every sensor and log.
     """
 
     def __init__(self, params: RobustParams | None = None) -> None:
@@ -88,7 +89,7 @@ class RobustEstimator:
             else self._motion.predict(scan.stamp_ns)
         )
         predicted = self._pose.compose(motion)
-        # Preprocess: the valid points, deskewed into the frame of the first beam.
+        # Preprocess: the valid points, deskewed into the frame at the stamp.
         raw, angles, tau, spacing = self._points(scan)
         if raw.shape[0] < prm.min_points:
             return self._coast(scan, predicted, t0)

@@ -28,7 +28,8 @@ class Scan:
     NaN, inf or 0 there).
 
     Attributes:
-        stamp_ns: sensor time of the first beam, Unix epoch nanoseconds (or the log's clock).
+        stamp_ns: sensor time of the scan (a driver's: of its first beam), Unix epoch
+            nanoseconds (or the log's clock).
         angles_rad: beam angles, laser frame, counter-clockwise, shape (n,).
         ranges_m: ranges in metres, shape (n,).
         valid: usable readings, shape (n,).
