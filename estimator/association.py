@@ -9,6 +9,7 @@ nearest one; no tree, one `searchsorted`.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -67,7 +68,7 @@ def consistent_pairs(src: FloatArray, dst: FloatArray, inlier_m: float) -> np.nd
     mask = np.zeros(m, dtype=bool)
     if m < 2:
         return mask
-    ia, ib = np.triu_indices(m, k=1)
+    ia, ib = _pairs_of(m)
     # Pairs whose two chords differ in length cannot be the same rigid pair.
     len_s = np.hypot(*(src[ib] - src[ia]).T)
     len_d = np.hypot(*(dst[ib] - dst[ia]).T)
@@ -84,6 +85,15 @@ def consistent_pairs(src: FloatArray, dst: FloatArray, inlier_m: float) -> np.nd
     count = inl.sum(axis=1)
     score = count - np.sum(np.where(inl, err2, 0.0), axis=1) / (inlier_m * inlier_m * (m + 1))
     return np.asarray(inl[int(np.argmax(score))])
+
+
+@functools.lru_cache(maxsize=64)
+def _pairs_of(m: int) -> tuple[IntArray, IntArray]:
+    """Every pair (a, b), a < b, of m items: cached, as `np.triu_indices` costs more than the
+    whole consistency check of a few matches. Read-only (shared between calls)."""
+    ia, ib = np.triu_indices(m, k=1)
+    ia.flags.writeable = ib.flags.writeable = False
+    return ia, ib
 
 
 # Rows of `LineIndex.table`: one `take` brings a reference point's whole constraint. A point on

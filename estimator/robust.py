@@ -364,5 +364,8 @@ def _pair_information(
     # every covariance holds the corner noise floor, so the determinant is positive.
     a, b, d = cov[:, 0, 0], cov[:, 0, 1], cov[:, 1, 1]
     inv_det = 1.0 / (a * d - b * b)
-    inv = np.stack((d, -b, -b, a), axis=1).reshape(-1, 2, 2) * inv_det[:, None, None]
+    inv = np.empty_like(cov)
+    inv[:, 0, 0] = d * inv_det
+    inv[:, 0, 1] = inv[:, 1, 0] = -b * inv_det
+    inv[:, 1, 1] = a * inv_det
     return np.asarray(inv)
