@@ -146,14 +146,14 @@ def beam_offsets_s(angles_rad: FloatArray, sweep_s: float, interlace: int = 1) -
     n = angles_rad.shape[0]
     if sweep_s == 0.0 or n == 0:
         return None
-    i = np.arange(n, dtype=np.float64)
+    i = np.arange(n)
     offsets = sweep_s * i / n
     if interlace > 1 and n > 1:
         fov_rad = abs(float(angles_rad[-1] - angles_rad[0])) * n / (n - 1)
         if not fov_rad > 0.0:
             raise ValueError("interlaced beams need a field of view: all beams at one angle")
         revolution_s = abs(sweep_s) * math.tau / fov_rad
-        offsets += (np.arange(n) % interlace) * revolution_s
+        offsets += (i % interlace) * revolution_s
     return np.asarray(offsets - offsets.mean())
 
 

@@ -38,11 +38,6 @@ class Keyframe:
         self._params = params
         self._index: LineIndex | None = None
 
-    @staticmethod
-    def of(pose: Pose2, features: Features, stamp_ns: int, params: RobustParams) -> Keyframe:
-        """The keyframe of a scan with `features` at `pose`."""
-        return Keyframe(pose, features, stamp_ns, params)
-
     @property
     def index(self) -> LineIndex:
         """Its points binned by bearing, for the point-to-line association."""

@@ -100,7 +100,7 @@ class RobustEstimator:
             return self._coast(scan, predicted, t0)
         kf = self._keyframe
         if kf is None:
-            self._keyframe = Keyframe.of(predicted, feats, scan.stamp_ns, prm)
+            self._keyframe = Keyframe(predicted, feats, scan.stamp_ns, prm)
             return self._accept(scan, predicted, np.zeros((3, 3)), feats, None, 0.0, t0)
         # Match corners with the keyframe's, keeping the rigidly consistent set.
         x_pred = _vec(kf.pose.between(predicted))
@@ -122,7 +122,7 @@ class RobustEstimator:
                 reg = self._register(deskew(raw, tau, velocity), kf, [reg.x], x_pred, pairs, 2)
         if reg.matched < prm.min_points or not np.all(np.isfinite(reg.info_geometry)):
             # Lost: re-anchor on this scan at the predicted pose, so that tracking resumes.
-            self._keyframe = Keyframe.of(predicted, feats, scan.stamp_ns, prm)
+            self._keyframe = Keyframe(predicted, feats, scan.stamp_ns, prm)
             return self._coast(scan, predicted, t0)
         # Covariance from the information; unconstrained directions inflated and flagged.
         cov, degenerate = covariance_from_information(
@@ -141,7 +141,7 @@ class RobustEstimator:
                 if redeskewed and tau is not None
                 else feats
             )
-            self._keyframe = Keyframe.of(pose, kf_feats, scan.stamp_ns, prm)
+            self._keyframe = Keyframe(pose, kf_feats, scan.stamp_ns, prm)
         matched = np.zeros(len(feats.corners), dtype=bool)
         matched[pairs.cur] = True
         cov = rotate_covariance(cov, kf.pose.theta_rad)
