@@ -15,6 +15,7 @@ BENCHMARKS: dict[str, str] = {
     "decode": "decode_bench:main",
     "daemon": "daemon_bench:main",
     "soak": "soak_bench:main",
+    "tracking": "tracking_bench:main",
 }
 
 

@@ -1,7 +1,8 @@
 """`lidarloc eval LOG --relations FILE`: run the estimator over a recorded log and score it.
 
-Scans are processed in the file's order (the order of acquisition), without the log's odometry
-unless `--odometry` asks for it as each scan's prediction; the laser-frame trajectory is scored
+Scans are processed in the file's order (the order of acquisition), without the log's wheel
+odometry unless `--odometry` asks to fuse it; `--every N` keeps one scan in N (a slower scanner,
+larger motion between scans). The laser-frame trajectory is scored
 with the relations metric on local (|t2 − t1| ≤ 5 s) and on all relations. The log's raw wheel
 odometry is scored on the same relations for comparison.
 """
@@ -39,9 +40,22 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="sweeps interleaved in one scan, a mirror revolution apart (SICK LMS at 0.5°: 2)",
     )
     parser.add_argument(
+        "--stamp",
+        choices=("first", "centre", "last"),  # drivers.carmen.STAMP_AT, without numpy here
+        default="centre",
+        help="where the log's stamp sits in the sweep (with --sweep-s; CARMEN SICK logs: centre)",
+    )
+    parser.add_argument(
         "--odometry",
         action="store_true",
-        help="predict each scan with the log's wheel odometry (default: constant velocity)",
+        help="fuse the log's wheel odometry (default: lidar alone, constant-velocity prediction)",
+    )
+    parser.add_argument(
+        "--every",
+        type=int,
+        default=1,
+        metavar="N",
+        help="keep one scan in N (as a scanner N times slower would deliver them)",
     )
     parser.add_argument("--max-scans", type=int, default=0, help="stop after N scans (0 = all)")
     parser.add_argument("--quiet", action="store_true", help="no progress on stderr")
@@ -53,11 +67,12 @@ def run(args: argparse.Namespace) -> int:
     from drivers.carmen import LogError, iter_log, read_laser_offset, read_relations
     from estimator import make_estimator
     from estimator.metrics import RelationScore, score
+    from estimator.odometry import OdometryTrack
     from estimator.types import Pose2
 
-    if not math.isfinite(args.sweep_s) or args.max_scans < 0 or args.interlace < 1:
+    if not math.isfinite(args.sweep_s) or args.max_scans < 0 or min(args.interlace, args.every) < 1:
         print(
-            "lidarloc eval: --sweep-s must be finite, --max-scans ≥ 0, --interlace ≥ 1",
+            "lidarloc eval: --sweep-s must be finite, --max-scans ≥ 0, --interlace and --every ≥ 1",
             file=sys.stderr,
         )
         return 2
@@ -72,26 +87,34 @@ def run(args: argparse.Namespace) -> int:
         return 1
 
     estimator = make_estimator(args.mode)
+    track: OdometryTrack | None = None
     stamps: list[float] = []
     poses: list[tuple[float, float, float]] = []
     odom_laser: list[tuple[float, float, float]] = []
     times_s: list[float] = []
-    updated = 0
+    updated = fused = rejected = 0
     started = time.monotonic()
     try:
-        previous: Pose2 | None = None  # the laser's pose by wheel odometry at the last scan
-        for item in iter_log(args.log, sweep_s=args.sweep_s, interlace=args.interlace):
+        scans = iter_log(args.log, sweep_s=args.sweep_s, interlace=args.interlace, stamp=args.stamp)
+        for k, item in enumerate(scans):
+            if k % args.every:
+                continue
             offset = item.laser_offset or header_offset or Pose2()
             o = item.odom_robot.compose(offset)  # the laser's pose by wheel odometry
-            prior = previous.between(o) if args.odometry and previous is not None else None
-            previous = o
+            if args.odometry:
+                if track is None or track.mount != offset:
+                    track = OdometryTrack(mount=offset)
+                # A CARMEN line's odometry is the base's pose at the line's stamp.
+                track.add(item.scan.stamp_ns, item.odom_robot)
             # Estimator's own time per scan, all of it (update and the work it leaves for
             # later), not the log parsing.
             t0 = time.perf_counter()
-            estimate = estimator.update(item.scan, prior)
+            estimate = estimator.update(item.scan, track)
             estimator.finish()
             times_s.append(time.perf_counter() - t0)
             updated += estimate.updated
+            fused += estimate.odometry_fused
+            rejected += estimate.lidar_rejected
             p = estimate.pose
             stamps.append(item.stamp_s)
             poses.append((p.x_m, p.y_m, p.theta_rad))
@@ -129,11 +152,15 @@ def run(args: argparse.Namespace) -> int:
     result = {
         "log": str(args.log),
         "mode": args.mode,
-        "odometry_prior": args.odometry,
+        "odometry_fused": args.odometry,
         "sweep_s": args.sweep_s,
         "interlace": args.interlace,
+        "stamp": args.stamp,
+        "every": args.every,
         "scans": len(stamps),
         "updated": updated,
+        "fused": fused,
+        "lidar_rejected": rejected,
         "time_ms": {
             "median": round(float(np.median(times_ms)), 4),
             "p99": round(float(np.percentile(times_ms, 99)), 4),
@@ -163,9 +190,11 @@ def _stat(s: Any) -> dict[str, float]:
 def _table(r: dict[str, Any]) -> str:
     timing = f"  sweep {r['sweep_s']} s" if r["sweep_s"] else ""
     timing += f" ×{r['interlace']} interlaced" if r["interlace"] > 1 else ""
+    timing += f"  every {r['every']}th scan" if r["every"] > 1 else ""
     lines = [
-        f"{r['log']}  mode={r['mode']}{'  odometry prior' if r['odometry_prior'] else ''}"
-        f"{timing}  scans={r['scans']} (updated {r['updated']})",
+        f"{r['log']}  mode={r['mode']}{'  odometry fused' if r['odometry_fused'] else ''}"
+        f"{timing}  scans={r['scans']} (updated {r['updated']}, fused {r['fused']}, "
+        f"lidar rejected {r['lidar_rejected']})",
         f"estimator time per scan: median {r['time_ms']['median']:.3f} ms, "
         f"p99 {r['time_ms']['p99']:.3f} ms",
         f"{'relations':<22}{'n':>6}  {'trans (m) mean ± std':>22}  {'rot (deg) mean ± std':>22}",

@@ -12,12 +12,16 @@ import re
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import IO
+from typing import IO, Literal
 
 import numpy as np
 
 from estimator.scan import FloatArray, Scan
 from estimator.types import Pose2
+
+# Where a log line's stamp sits in its sweep.
+StampAt = Literal["first", "centre", "last"]
+STAMP_AT: tuple[StampAt, ...] = ("first", "centre", "last")
 
 # SICK scanners report "no echo" as 81.83/81.91 m and ACES clips at 50 m: FLASER carries no
 # max-range field, so readings at or beyond this are no-returns (evaluation notes §2).
@@ -99,7 +103,9 @@ def read_laser_offset(path: str | Path) -> Pose2 | None:
     return Pose2(x, y, th)
 
 
-def iter_log(path: str | Path, *, sweep_s: float = 0.0, interlace: int = 1) -> Iterator[LogScan]:
+def iter_log(
+    path: str | Path, *, sweep_s: float = 0.0, interlace: int = 1, stamp: StampAt = "centre"
+) -> Iterator[LogScan]:
     """Yield the log's laser readings in file order.
 
     Args:
@@ -108,6 +114,8 @@ def iter_log(path: str | Path, *, sweep_s: float = 0.0, interlace: int = 1) -> I
             time (see `beam_offsets_s`). Negative: the sweep runs from the last beam to the
             first. 0: no beam times (CARMEN has none, and SICK scanners nearly are instant).
         interlace: the number of sweeps a scan interleaves (a SICK LMS 2xx at 0.5°: 2).
+        stamp: where the line's stamp sits in the sweep: at the first beam, the centre (what
+            CARMEN's SICK logs match best) or the last beam.
 
     Raises:
         LogError: a malformed FLASER or ROBOTLASER1 line (with its line number).
@@ -122,20 +130,23 @@ def iter_log(path: str | Path, *, sweep_s: float = 0.0, interlace: int = 1) -> I
             else:
                 continue
             try:
-                yield parse(line.split(), sweep_s, interlace)
+                yield parse(line.split(), sweep_s, interlace, stamp)
             except (ValueError, IndexError) as exc:
                 raise LogError(f"{path}:{lineno}: bad {line.split()[0]} line: {exc}") from None
 
 
-def beam_offsets_s(angles_rad: FloatArray, sweep_s: float, interlace: int = 1) -> FloatArray | None:
+def beam_offsets_s(
+    angles_rad: FloatArray, sweep_s: float, interlace: int = 1, stamp: StampAt = "centre"
+) -> FloatArray | None:
     """Each beam's time relative to the scan's stamp, for a scanner with a spinning mirror.
 
     The mirror passes beam i of n at the fraction i/n of a sweep of `sweep_s`. A scan that
     interleaves K sweeps (a SICK LMS 2xx at 0.5° or 0.25°: 2 or 4, each shifted by one beam)
     takes beam i in sweep i mod K, one mirror revolution (`sweep_s` · 2π / field of view)
-    after the previous sweep. CARMEN stamps do not say which beam they belong to: the times
-    are centred on the stamp, the scan's middle, which is also when the raw scan is taken to
-    be by anyone matching it undeskewed (the logs' reference poses).
+    after the previous sweep. CARMEN stamps do not say which beam they belong to: by default
+    the times are centred on the stamp, the scan's middle, which is also when the raw scan is
+    taken to be by anyone matching it undeskewed (the logs' reference poses); `stamp` puts it
+    at the first or the last beam instead.
 
     Returns:
         (n,) offsets in seconds, or None when `sweep_s` is 0.
@@ -154,10 +165,11 @@ def beam_offsets_s(angles_rad: FloatArray, sweep_s: float, interlace: int = 1) -
             raise ValueError("interlaced beams need a field of view: all beams at one angle")
         revolution_s = abs(sweep_s) * math.tau / fov_rad
         offsets += (i % interlace) * revolution_s
-    return np.asarray(offsets - offsets.mean())
+    at = {"first": offsets.min(), "centre": offsets.mean(), "last": offsets.max()}[stamp]
+    return np.asarray(offsets - at)
 
 
-def _parse_flaser(fields: list[str], sweep_s: float, interlace: int) -> LogScan:
+def _parse_flaser(fields: list[str], sweep_s: float, interlace: int, stamp: StampAt) -> LogScan:
     # FLASER n r_1 … r_n x y theta odom_x odom_y odom_theta ipc_ts host logger_ts
     n = int(fields[1])
     ranges = np.array(fields[2 : 2 + n], dtype=np.float64)
@@ -175,12 +187,14 @@ def _parse_flaser(fields: list[str], sweep_s: float, interlace: int) -> LogScan:
         angles_rad,
         ranges,
         max_range_m=FLASER_NO_RETURN_M,
-        time_offsets_s=beam_offsets_s(angles_rad, sweep_s, interlace),
+        time_offsets_s=beam_offsets_s(angles_rad, sweep_s, interlace, stamp),
     )
     return LogScan(stamp_s, scan, odom, None if laser == odom else odom.between(laser))
 
 
-def _parse_robotlaser1(fields: list[str], sweep_s: float, interlace: int) -> LogScan:
+def _parse_robotlaser1(
+    fields: list[str], sweep_s: float, interlace: int, stamp: StampAt
+) -> LogScan:
     # ROBOTLASER1 type start_angle fov res max_range accuracy remission_mode n r… n_rem rem…
     #   laser_x laser_y laser_theta robot_x robot_y robot_theta tv rv fsd ssd turn_axis ipc host ts
     start_rad, res_rad, max_range_m = float(fields[2]), float(fields[4]), float(fields[5])
@@ -197,7 +211,7 @@ def _parse_robotlaser1(fields: list[str], sweep_s: float, interlace: int) -> Log
         angles_rad,
         ranges,
         max_range_m=max_range_m if max_range_m > 0 else FLASER_NO_RETURN_M,
-        time_offsets_s=beam_offsets_s(angles_rad, sweep_s, interlace),
+        time_offsets_s=beam_offsets_s(angles_rad, sweep_s, interlace, stamp),
     )
     return LogScan(stamp_s, scan, robot, laser_offset=robot.between(laser))
 

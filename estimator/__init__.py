@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from typing import Literal, Protocol
 
+from estimator.odometry import OdometryLimits, OdometryNoise, OdometryTrack
 from estimator.scan import Scan
 from estimator.types import Corner, Pose2, PoseEstimate, wrap_angle
 
@@ -19,11 +20,11 @@ MODES: tuple[Mode, ...] = ("robust", "paper")
 class Estimator(Protocol):
     """A scan-to-pose odometry. One instance follows one sensor; it is not thread-safe."""
 
-    def update(self, scan: Scan, motion_prior: Pose2 | None = None) -> PoseEstimate:
+    def update(self, scan: Scan, odometry: OdometryTrack | None = None) -> PoseEstimate:
         """Take the next scan (in acquisition order) and return the pose after it.
 
-        `motion_prior` is the motion since the previous scan (in the previous laser frame) from
-        another source, such as wheel odometry; it replaces the estimator's own prediction.
+        `odometry`, the robot's wheel odometry up to (at least) the scan's stamp, is fused
+        where it covers the scan's time; without it the estimator carries on alone.
         """
         ...
 
@@ -55,6 +56,9 @@ __all__ = [
     "Corner",
     "Estimator",
     "Mode",
+    "OdometryLimits",
+    "OdometryNoise",
+    "OdometryTrack",
     "Pose2",
     "PoseEstimate",
     "Scan",

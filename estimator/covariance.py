@@ -40,6 +40,18 @@ def covariance_from_information(
     return 0.5 * (cov + cov.T), bool(weak.any())
 
 
+def weak_directions(info: FloatArray, degenerate_ratio: float) -> tuple[FloatArray, FloatArray]:
+    """The directions the information leaves unconstrained, as orthonormal columns (3, k) in
+    the lever-scaled coordinates (x, y, θ·LEVER_M), k = 0 for a well-posed scan, and their
+    information relative to the strongest direction's, (k,)."""
+    scale = np.array([1.0, 1.0, 1.0 / LEVER_M])
+    info_s = info * scale[:, None] * scale[None, :]
+    lam, vec = np.linalg.eigh(0.5 * (info_s + info_s.T))
+    strongest = max(float(lam[-1]), 1e-12)
+    weak = lam <= strongest * degenerate_ratio
+    return np.asarray(vec[:, weak]), np.asarray(lam[weak] / strongest)
+
+
 def rotate_covariance(cov: FloatArray, theta_rad: float) -> FloatArray:
     """The covariance of (x, y, θ) expressed in axes rotated by `theta_rad`."""
     c, s = np.cos(theta_rad), np.sin(theta_rad)

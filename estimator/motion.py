@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 from estimator.types import Pose2
 
 # Scan period tracking: an exponential average over about this many scans.
@@ -13,9 +15,16 @@ MIN_RATIO, MAX_RATIO = 0.6, 3.5
 
 
 class ConstantVelocity:
-    """Predicts the next scan's motion from the last one, scaled by the time between scans."""
+    """Predicts the next scan's motion from the last one, scaled by the time between scans.
 
-    def __init__(self) -> None:
+    Args:
+        max_speed_mps, max_yaw_rate_rps: the robot's physical limits; the velocity it keeps
+            never exceeds them, whatever a measurement said.
+    """
+
+    def __init__(self, max_speed_mps: float = math.inf, max_yaw_rate_rps: float = math.inf) -> None:
+        self.max_speed_mps = max_speed_mps
+        self.max_yaw_rate_rps = max_yaw_rate_rps
         self._increment = Pose2()
         self._period_s = 0.0
         self._stamp_ns: int | None = None
@@ -43,8 +52,27 @@ class ConstantVelocity:
         """Record the measured motion `increment` (last laser frame) that ended at `stamp_ns`."""
         k = self._ratio(stamp_ns) or 1.0
         # Stored per usual period, so that a dropped scan does not double the next prediction.
-        self._increment = Pose2(increment.x_m / k, increment.y_m / k, increment.theta_rad / k)
+        self._increment = self._limited(
+            Pose2(increment.x_m / k, increment.y_m / k, increment.theta_rad / k)
+        )
         self._track_period(stamp_ns)
+
+    def period_s(self, stamp_ns: int) -> float | None:
+        """The time the motion since the last scan took, as the prediction counts it (the
+        usual period scaled by a plausible gap), or None while the period is unknown."""
+        if self._period_s <= 0.0:
+            return None
+        return (self._ratio(stamp_ns) or 1.0) * self._period_s
+
+    def _limited(self, inc: Pose2) -> Pose2:
+        """`inc` (one period's motion) scaled down to the physical limits."""
+        if self._period_s <= 0.0:
+            return inc
+        speed = math.hypot(inc.x_m, inc.y_m) / self._period_s
+        k_v = min(1.0, self.max_speed_mps / speed) if speed > 0.0 else 1.0
+        rate = abs(inc.theta_rad) / self._period_s
+        k_w = min(1.0, self.max_yaw_rate_rps / rate) if rate > 0.0 else 1.0
+        return Pose2(inc.x_m * k_v, inc.y_m * k_v, inc.theta_rad * k_w)
 
     def implied_velocity(self, increment: Pose2, stamp_ns: int) -> tuple[float, float, float]:
         """The velocity that `increment` (since the last scan) ending at `stamp_ns` means, or the

@@ -49,6 +49,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
+from estimator.odometry import OdometryTrack
 from estimator.scan import MAX_PLAUSIBLE_RANGE_M, FloatArray, Scan
 from estimator.types import Corner, Pose2, PoseEstimate, wrap_angle
 
@@ -308,10 +309,10 @@ class PaperEstimator:
     def finish(self) -> None:
         """Nothing is left over from an update (the reference is the last scan's points)."""
 
-    def update(self, scan: Scan, motion_prior: Pose2 | None = None) -> PoseEstimate:
+    def update(self, scan: Scan, odometry: OdometryTrack | None = None) -> PoseEstimate:
         """Take the next scan and return the pose after it; never raises on bad data.
 
-        The paper's method predicts nothing, so `motion_prior` is not used.
+        The paper's method predicts nothing and fuses nothing, so `odometry` is not used.
         """
         started = time.perf_counter()
         points, angles = self._intersections(scan)

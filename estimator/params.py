@@ -56,8 +56,20 @@ class RobustParams:
         keyframe_min_overlap: ... or when fewer than this share of points matched it.
         degenerate_ratio: information eigenvalue ratio below which a direction is degenerate.
         degenerate_sigma_m: the standard deviation given to a degenerate direction.
+        unseen_ratio: below this eigenvalue ratio a direction is not seen at all (a bare
+            corridor's axis): its motion comes from the prediction alone, and the registration
+            does not feed the velocity along it. Stricter than `degenerate_ratio`: a weakly
+            seen direction still carries real information.
         lost_sigma_m: the standard deviation of a predicted-only pose (translation) ...
         lost_sigma_rad: ... and rotation.
+        odometry_gate_chi2: the lidar is rejected for a scan where its answer and the wheel
+            odometry's differ by more than this χ² (3 degrees of freedom: 99.9 %) ...
+        max_speed_mps: the robot's physical speed limit: no estimate moves faster ...
+        max_yaw_rate_rps: ... or turns faster (an AMR: about 2 m/s and 3 rad/s; margin above) ...
+        weak_ratio: below this eigenvalue ratio a direction is weakly seen ...
+        max_accel_mps2: ... and a step along it off the predicted path by more
+            than this acceleration allows (plus the registration's own noise) is a wrong
+            minimum, not motion: that direction is then taken from the prediction.
     """
 
     min_points: int = 20
@@ -92,5 +104,11 @@ class RobustParams:
     keyframe_min_overlap: float = 0.6
     degenerate_ratio: float = 1e-3
     degenerate_sigma_m: float = 1.0
+    unseen_ratio: float = 1e-4
+    weak_ratio: float = 1e-2
     lost_sigma_m: float = 1.0
     lost_sigma_rad: float = 0.5
+    odometry_gate_chi2: float = 16.3
+    max_speed_mps: float = 3.0
+    max_yaw_rate_rps: float = 4.0
+    max_accel_mps2: float = 3.0

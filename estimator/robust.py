@@ -15,11 +15,17 @@ from dataclasses import dataclass
 import numpy as np
 
 from estimator.association import consistent_pairs, match_corners, rotation_from_lines
-from estimator.covariance import covariance_from_information, rotate_covariance
-from estimator.deskew import deskew
+from estimator.covariance import (
+    LEVER_M,
+    covariance_from_information,
+    rotate_covariance,
+    weak_directions,
+)
+from estimator.deskew import deskew, deskew_motion
 from estimator.features import Features, extract, refit
 from estimator.keyframe import Keyframe, needs_new_keyframe
 from estimator.motion import ConstantVelocity
+from estimator.odometry import OdometryTrack
 from estimator.params import RobustParams
 from estimator.registration import CornerTerms, Registration, register
 from estimator.scan import MAX_PLAUSIBLE_RANGE_M, FloatArray, Scan
@@ -43,8 +49,31 @@ class CornerPairs:
     info: FloatArray
 
 
+@dataclass(frozen=True, slots=True, eq=False)
+class Prediction:
+    """Where the scan is expected before it is registered, and how sure that is.
+
+    Attributes:
+        pose: the predicted laser pose in odom.
+        motion: the predicted motion since the last scan, in the last laser frame.
+        x_kf: the predicted pose in the keyframe's frame (None before the first keyframe).
+        info: (3, 3) information of `x_kf` as a term of the registration.
+        cov: (3, 3) covariance of `x_kf`: what the pose falls back on where the scan sees
+            nothing (a corridor's axis) or is rejected.
+        odometry: the prediction is the wheel odometry's (else constant velocity).
+    """
+
+    pose: Pose2
+    motion: Pose2
+    x_kf: FloatArray | None
+    info: FloatArray
+    cov: FloatArray
+    odometry: bool
+
+
 class RobustEstimator:
-    """Scan-to-keyframe lidar odometry from lines, corners and points (see the module doc).
+    """Scan-to-keyframe lidar odometry from lines, corners and points (see the module doc),
+    fused with wheel odometry when it is given.
 
     Args:
         params: the one parameter set, fixed for the estimator's life; the defaults serve
@@ -54,19 +83,36 @@ class RobustEstimator:
     def __init__(self, params: RobustParams | None = None) -> None:
         self.params = params if params is not None else RobustParams()
         prm = self.params
-        # The prediction's information in the registration, fixed by the parameters.
+        # The constant-velocity prediction's information in the registration, fixed.
         self._prior_info = np.diag(
             [prm.prior_sigma_m**-2, prm.prior_sigma_m**-2, prm.prior_sigma_rad**-2]
         )
-        self._motion = ConstantVelocity()
+        self._prior_cov = np.diag(
+            [prm.prior_sigma_m**2, prm.prior_sigma_m**2, prm.prior_sigma_rad**2]
+        )
+        self._motion = ConstantVelocity(prm.max_speed_mps, prm.max_yaw_rate_rps)
         self._pose = Pose2()
         self._keyframe: Keyframe | None = None
+        self._stamp_ns: int | None = None
+        # Covariances: of the pose in odom, of the keyframe's pose in odom, and of the last
+        # pose in the keyframe's frame.
+        self._cov = np.zeros((3, 3))
+        self._kf_cov = np.zeros((3, 3))
+        self._rel_cov = np.zeros((3, 3))
+        self._unseen_since_ns: int | None = None  # since when some direction is unseen
+        # The wheels' scale as the lidar measures it (x, y, θ): a 2 % error in the deskew is
+        # millimetres, but the same millimetres every scan, and so a drift.
+        self._odometry_scale = np.ones(3)
 
     def reset(self, pose: Pose2 = Pose2()) -> None:  # noqa: B008 (Pose2 is frozen)
         """Forget the keyframe and the motion; continue from `pose` at the next scan."""
         self._pose = pose
         self._keyframe = None
+        self._stamp_ns = None
         self._motion.reset()
+        self._cov = np.zeros((3, 3))
+        self._rel_cov = np.zeros((3, 3))
+        self._unseen_since_ns = None
 
     def finish(self) -> None:
         """Build the index of a keyframe the last update made: work the next update would
@@ -74,43 +120,49 @@ class RobustEstimator:
         if self._keyframe is not None:
             self._keyframe.index  # noqa: B018 (built on first access)
 
-    def update(self, scan: Scan, motion_prior: Pose2 | None = None) -> PoseEstimate:
+    def update(self, scan: Scan, odometry: OdometryTrack | None = None) -> PoseEstimate:
         """Register `scan` and return the pose after it (never raises on bad data, never NaN).
 
-        `motion_prior`, the motion since the last scan from another source (wheel odometry),
-        replaces the constant-velocity prediction where it is finite.
+        `odometry`, the robot's wheel odometry, is fused where it covers the scan's time:
+        its increment since the keyframe is a term of the solve weighed by its noise model,
+        its motion during the sweep deskews the beams, and where it and the lidar disagree
+        beyond both uncertainties the lidar is rejected for this scan.
         """
         t0 = time.perf_counter()
         prm = self.params
-        # Predict: with the prior when there is one, else with constant velocity.
-        motion = (
-            motion_prior
-            if motion_prior is not None and motion_prior.is_finite()
-            else self._motion.predict(scan.stamp_ns)
-        )
-        predicted = self._pose.compose(motion)
+        last_stamp_ns, self._stamp_ns = self._stamp_ns, scan.stamp_ns
+        pred = self._predict(scan.stamp_ns, last_stamp_ns, odometry)
         # Preprocess: the valid points, deskewed into the frame at the stamp.
         raw, angles, tau, spacing = self._points(scan)
         if raw.shape[0] < prm.min_points:
-            return self._coast(scan, predicted, t0)
+            return self._coast(scan, pred, t0)
+        beam_motion = (
+            odometry.laser_motion_during(scan.stamp_ns, tau)
+            if pred.odometry and odometry is not None and tau is not None
+            else None
+        )
         velocity = self._motion.velocity
+        if beam_motion is not None and tau is not None:
+            # The wheels' motion within the sweep, at the scale the lidar has measured them at.
+            beam_motion = beam_motion * self._odometry_scale
+            velocity = _mean_velocity(beam_motion, tau)
         # Extract lines and corners.
-        feats = extract(raw if tau is None else deskew(raw, tau, velocity), angles, spacing, prm)
+        feats = extract(self._deskewed(raw, tau, velocity, beam_motion), angles, spacing, prm)
         if not _usable(feats, prm.min_points):
-            return self._coast(scan, predicted, t0)
+            return self._coast(scan, pred, t0)
         kf = self._keyframe
-        if kf is None:
-            self._keyframe = Keyframe(predicted, feats, scan.stamp_ns, prm)
-            return self._accept(scan, predicted, np.zeros((3, 3)), feats, None, 0.0, t0)
+        if kf is None or pred.x_kf is None:
+            self._new_keyframe(pred.pose, feats, scan.stamp_ns, self._cov)
+            return self._accept(scan, pred, pred.pose, np.zeros((3, 3)), feats, None, 0.0, t0)
+        x_pred = pred.x_kf
         # Match corners with the keyframe's, keeping the rigidly consistent set.
-        x_pred = _vec(kf.pose.between(predicted))
         pairs = self._match_corners(feats, kf, x_pred)
         # Starts: the prediction turned by the walls' vote; the prediction; still; the corners.
-        starts = self._starts(feats, kf, x_pred, motion, pairs)
+        starts = self._starts(feats, kf, x_pred, pred.motion, pairs)
         # Refine on the points against the keyframe's lines; the best-supported start wins.
-        reg = self._register(feats.xy, kf, starts, x_pred, pairs)
+        reg = self._register(feats.xy, kf, starts, pred, pairs)
         redeskewed = False
-        if tau is not None and reg.matched >= prm.min_points:
+        if beam_motion is None and tau is not None and reg.matched >= prm.min_points:
             # Deskew again with the velocity this scan itself implies and refine at the narrow
             # gate: deskewing with the last scan's velocity alone feeds its error back and
             # oscillates.
@@ -119,21 +171,24 @@ class RobustEstimator:
             )
             if _bend_m(velocity, implied, float(np.abs(tau).max())) > prm.range_sigma_m:
                 velocity, redeskewed = implied, True
-                reg = self._register(deskew(raw, tau, velocity), kf, [reg.x], x_pred, pairs, 2)
+                reg = self._register(deskew(raw, tau, velocity), kf, [reg.x], pred, pairs, 2)
         if reg.matched < prm.min_points or not np.all(np.isfinite(reg.info_geometry)):
             # Lost: re-anchor on this scan at the predicted pose, so that tracking resumes.
-            self._keyframe = Keyframe(predicted, feats, scan.stamp_ns, prm)
-            return self._coast(scan, predicted, t0)
-        # Covariance from the information; unconstrained directions inflated and flagged.
-        cov, degenerate = covariance_from_information(
-            reg.info_geometry,
-            max(reg.residual_m / prm.range_sigma_m, 1.0),
-            prm.degenerate_ratio,
-            prm.degenerate_sigma_m,
+            self._new_keyframe(pred.pose, feats, scan.stamp_ns, self._pose_cov(kf, pred))
+            return self._coast(scan, pred, t0, keyframe_made=True)
+        # What the scan saw: the solve, with directions it cannot see from the prediction alone.
+        x, cov_rel, degenerate = self._constrained(reg, pred)
+        rejected = self._implausible(x, kf, scan.stamp_ns) or (
+            pred.odometry and self._disagrees(reg, x, pred)
         )
-        # Accept the pose; renew the keyframe after enough motion or too little overlap.
-        rel = _pose(reg.x)
+        if rejected:
+            # The odometry (or, alone, the prediction) carries the pose for this scan.
+            x, cov_rel = x_pred, pred.cov
+        rel = _pose(x)
         pose = kf.pose.compose(rel)
+        self._rel_cov = cov_rel
+        cov = self._compose_cov(kf, rel, cov_rel)
+        # Renew the keyframe after enough motion or too little overlap.
         if needs_new_keyframe(rel, reg.matched / reg.queried, prm):
             # A keyframe keeps the scan as deskewed by its own velocity.
             kf_feats = (
@@ -141,13 +196,187 @@ class RobustEstimator:
                 if redeskewed and tau is not None
                 else feats
             )
-            self._keyframe = Keyframe(pose, kf_feats, scan.stamp_ns, prm)
+            self._new_keyframe(pose, kf_feats, scan.stamp_ns, cov)
         matched = np.zeros(len(feats.corners), dtype=bool)
-        matched[pairs.cur] = True
-        cov = rotate_covariance(cov, kf.pose.theta_rad)
+        if not rejected:
+            matched[pairs.cur] = True
         return self._accept(
-            scan, pose, cov, feats, matched, reg.residual_m, t0, degenerate=degenerate
+            scan,
+            pred,
+            pose,
+            cov,
+            feats,
+            matched,
+            reg.residual_m,
+            t0,
+            degenerate=degenerate,
+            rejected=rejected,
         )
+
+    # --- prediction, constraints, checks -----------------------------------------------------
+
+    def _predict(
+        self, stamp_ns: int, last_stamp_ns: int | None, odometry: OdometryTrack | None
+    ) -> Prediction:
+        """The wheel odometry's motion where it covers the scan, else constant velocity."""
+        kf = self._keyframe
+        if odometry is not None and last_stamp_ns is not None:
+            # Since the keyframe directly, when the track reaches back to it: the increment
+            # the registration estimates, with the noise of that whole increment.
+            x_odo = odometry.laser_between(kf.stamp_ns, stamp_ns) if kf is not None else None
+            step = odometry.laser_between(last_stamp_ns, stamp_ns)
+            if kf is not None and x_odo is not None and step is not None:
+                cov = odometry.covariance(x_odo)
+                return Prediction(
+                    kf.pose.compose(x_odo), step, _vec(x_odo), _inverse3(cov), cov, True
+                )
+            if step is not None:
+                pose = self._pose.compose(step)
+                cov = self._rel_cov + odometry.covariance(step)
+                x_kf = _vec(kf.pose.between(pose)) if kf is not None else None
+                return Prediction(pose, step, x_kf, _inverse3(cov), cov, True)
+        motion = self._motion.predict(stamp_ns)
+        pose = self._pose.compose(motion)
+        x_kf = _vec(kf.pose.between(pose)) if kf is not None else None
+        return Prediction(
+            pose, motion, x_kf, self._prior_info, self._rel_cov + self._prior_cov, False
+        )
+
+    def _constrained(
+        self, reg: Registration, pred: Prediction
+    ) -> tuple[FloatArray, FloatArray, bool]:
+        """The registered pose with what the scan cannot see taken from the prediction alone,
+        its covariance, and whether any direction was unseen.
+
+        In a direction the geometry does not constrain (a corridor's axis, a lone wall) the
+        solve's answer is noise plus the prediction's pull; taking the prediction there, and not
+        feeding the registration back into the velocity along it, is what keeps a featureless
+        aisle from accelerating the estimate.
+        """
+        prm = self.params
+        assert pred.x_kf is not None
+        noise = max(reg.residual_m / prm.range_sigma_m, 1.0)
+        x = reg.x
+        degenerate = False
+        weak, ratio = weak_directions(reg.info_geometry, prm.weak_ratio)
+        if weak.shape[1]:
+            degenerate = bool(np.any(ratio <= prm.degenerate_ratio))
+            # Weakly seen directions: unseen below `unseen_ratio`, and so is a step along them
+            # off the predicted path by more than the robot's acceleration allows (a few wall
+            # ends pulling a corridor's axis into a wrong minimum).
+            d = _to_scaled(x - pred.x_kf)
+            d[2] = math.remainder(float(d[2]), math.tau)
+            along = weak.T @ d
+            dt = self._motion.period_s(self._stamp_ns or 0) or 0.1
+            limit = prm.max_accel_mps2 * dt * dt + 10.0 * prm.range_sigma_m
+            weak = weak[:, (ratio <= prm.unseen_ratio) | (np.abs(along) > limit)]
+        if weak.shape[1]:
+            # x = x_pred + (I − W Wᵀ)(x − x_pred) in the lever-scaled coordinates.
+            d = _to_scaled(x - pred.x_kf)
+            d -= weak @ (weak.T @ d)
+            x = pred.x_kf + _from_scaled(d)
+        if not weak.shape[1]:
+            self._unseen_since_ns = None
+        # The fused covariance: the scan's information (at its measured noise) and the
+        # prediction's, where the prediction is a measurement (the odometry) ...
+        info = reg.info_geometry / (noise * noise)
+        if pred.odometry:
+            cov = _inverse3(info + pred.info)
+        else:
+            cov, _ = covariance_from_information(
+                reg.info_geometry, noise, prm.degenerate_ratio, prm.degenerate_sigma_m
+            )
+            if weak.shape[1]:
+                # ... and, alone, the constant velocity's uncertainty where unseen: its
+                # velocity may be off by anything the robot can do, so the position's σ grows
+                # in proportion to the time it has been unseen (not its square root).
+                unseen = _unscaled_projector(weak)
+                seen = np.eye(3) - unseen
+                if self._unseen_since_ns is None:
+                    self._unseen_since_ns = self._keyframe_stamp_ns()
+                t_s = max(((self._stamp_ns or 0) - self._unseen_since_ns) * 1e-9, 0.0)
+                sigma_v, sigma_w = 0.5 * prm.max_speed_mps * t_s, 0.5 * prm.max_yaw_rate_rps * t_s
+                grown = pred.cov + np.diag([sigma_v**2, sigma_v**2, sigma_w**2])
+                cov = seen @ cov @ seen.T + unseen @ grown @ unseen.T
+        return x, 0.5 * (cov + cov.T), degenerate
+
+    def _disagrees(self, reg: Registration, x: FloatArray, pred: Prediction) -> bool:
+        """Whether the lidar's own answer and the odometry differ beyond both uncertainties
+        (χ² of their difference over the directions the scan sees)."""
+        prm = self.params
+        assert pred.x_kf is not None
+        h = reg.info_geometry
+        noise = max(reg.residual_m / prm.range_sigma_m, 1.0)
+        h_pinv = np.linalg.pinv(h, rcond=prm.degenerate_ratio, hermitian=True)
+        e = x - pred.x_kf
+        e[2] = math.remainder(float(e[2]), math.tau)
+        # The lidar-only optimum: at the fused one, H (x − x_lidar) = −P (x − x_pred).
+        d = e + h_pinv @ (pred.info @ e)
+        s = noise * noise * h_pinv + pred.cov
+        seen = h @ h_pinv  # projector onto the seen directions
+        d = seen @ d
+        chi2 = float(d @ np.linalg.pinv(seen @ s @ seen.T, hermitian=True) @ d)
+        return chi2 > prm.odometry_gate_chi2
+
+    def _implausible(self, x: FloatArray, kf: Keyframe, stamp_ns: int) -> bool:
+        """Whether the pose `x` (keyframe frame) means a motion since the last scan faster
+        than the robot can move."""
+        prm = self.params
+        dt = self._motion.period_s(stamp_ns)
+        if dt is None:
+            return False
+        step = self._pose.between(kf.pose.compose(_pose(x)))
+        # A margin for the registration's own noise (a still robot's pose jitters).
+        return (
+            math.hypot(step.x_m, step.y_m) > prm.max_speed_mps * dt + 5.0 * prm.range_sigma_m
+            or abs(step.theta_rad) > prm.max_yaw_rate_rps * dt + prm.rotation_sigma_rad
+        )
+
+    def _learn_odometry_scale(self, lidar: Pose2, wheels: Pose2) -> None:
+        """Track the ratio of the lidar's step to the wheels' (slowly, where both moved)."""
+        dist = math.hypot(wheels.x_m, wheels.y_m)
+        if dist > 0.02:
+            ratio = min(max(math.hypot(lidar.x_m, lidar.y_m) / dist, 0.8), 1.25)
+            self._odometry_scale[:2] += ODOMETRY_SCALE_RATE * (ratio - self._odometry_scale[0])
+        if abs(wheels.theta_rad) > math.radians(0.5):
+            ratio = min(max(lidar.theta_rad / wheels.theta_rad, 0.8), 1.25)
+            self._odometry_scale[2] += ODOMETRY_SCALE_RATE * (ratio - self._odometry_scale[2])
+
+    def _keyframe_stamp_ns(self) -> int:
+        return self._keyframe.stamp_ns if self._keyframe is not None else self._stamp_ns or 0
+
+    def _pose_cov(self, kf: Keyframe, pred: Prediction) -> FloatArray:
+        """The covariance of the predicted pose in odom."""
+        if pred.x_kf is None:
+            return self._cov
+        return self._compose_cov(kf, _pose(pred.x_kf), pred.cov)
+
+    def _compose_cov(self, kf: Keyframe, rel: Pose2, cov_rel: FloatArray) -> FloatArray:
+        """Covariance in odom of kf.pose ∘ rel: the keyframe's, carried by the lever of `rel`,
+        plus that of `rel` turned into odom axes."""
+        c, s = math.cos(kf.pose.theta_rad), math.sin(kf.pose.theta_rad)
+        tx, ty = c * rel.x_m - s * rel.y_m, s * rel.x_m + c * rel.y_m
+        j = np.array([[1.0, 0.0, -ty], [0.0, 1.0, tx], [0.0, 0.0, 1.0]])
+        cov = j @ self._kf_cov @ j.T + rotate_covariance(cov_rel, kf.pose.theta_rad)
+        return np.asarray(0.5 * (cov + cov.T))
+
+    def _new_keyframe(self, pose: Pose2, feats: Features, stamp_ns: int, cov: FloatArray) -> None:
+        self._keyframe = Keyframe(pose, feats, stamp_ns, self.params)
+        self._kf_cov = cov
+        self._rel_cov = np.zeros((3, 3))
+
+    def _deskewed(
+        self,
+        raw: FloatArray,
+        tau: FloatArray | None,
+        velocity: tuple[float, float, float],
+        beam_motion: FloatArray | None,
+    ) -> FloatArray:
+        """The points in the frame at the stamp: moved by the odometry's motion at each beam's
+        time where it has it, else by the constant velocity."""
+        if beam_motion is not None:
+            return deskew_motion(raw, beam_motion)
+        return raw if tau is None else deskew(raw, tau, velocity)
 
     # --- steps -------------------------------------------------------------------------------
 
@@ -189,7 +418,7 @@ class RobustEstimator:
         xy: FloatArray,
         kf: Keyframe,
         starts: list[FloatArray],
-        x_pred: FloatArray,
+        pred: Prediction,
         pairs: CornerPairs,
         last_iterations: int = 0,
     ) -> Registration:
@@ -197,7 +426,8 @@ class RobustEstimator:
         iterations; the best-supported one continues to the end of the schedule. With
         `last_iterations`, only that many of the narrowest iterations run (a refinement)."""
         prm = self.params
-        prior = self._prior_info
+        assert pred.x_kf is not None
+        x_pred, prior = pred.x_kf, pred.info
         # Dense scans are thinned on the query side (the reference keeps every point).
         query = xy[:: -(-xy.shape[0] // prm.max_query_points)]
         corners = CornerTerms(pairs.src, pairs.dst, pairs.info)
@@ -263,6 +493,7 @@ class RobustEstimator:
     def _accept(
         self,
         scan: Scan,
+        pred: Prediction,
         pose: Pose2,
         cov: FloatArray,
         feats: Features,
@@ -271,13 +502,18 @@ class RobustEstimator:
         t0: float,
         *,
         degenerate: bool = False,
+        rejected: bool = False,
     ) -> PoseEstimate:
         """Take `pose` as this scan's: move the motion model on and report."""
         if not (pose.is_finite() and np.all(np.isfinite(cov))):
-            return self._coast(scan, self._pose.compose(self._motion.predict(scan.stamp_ns)), t0)
-        self._motion.update(self._pose.between(pose), scan.stamp_ns)
+            return self._coast(scan, pred, t0)
+        step = self._pose.between(pose)
+        if pred.odometry and not rejected and not degenerate:
+            self._learn_odometry_scale(step, pred.motion)
+        self._motion.update(step, scan.stamp_ns)
         velocity = self._motion.velocity
         self._pose = pose
+        self._cov = cov
         c = feats.corners
         flags = matched if matched is not None else np.zeros(len(c), dtype=bool)
         corners = tuple(
@@ -296,16 +532,34 @@ class RobustEstimator:
             updated=True,
             corners=corners,
             compute_s=time.perf_counter() - t0,
+            odometry_fused=pred.odometry,
+            lidar_rejected=rejected,
         )
 
-    def _coast(self, scan: Scan, predicted: Pose2, t0: float) -> PoseEstimate:
-        """A scan that cannot be used: keep the motion model's pose, say so, inflate."""
+    def _coast(
+        self, scan: Scan, pred: Prediction, t0: float, *, keyframe_made: bool = False
+    ) -> PoseEstimate:
+        """A scan that cannot be used: take the prediction (the odometry's, when there is
+        one), say so, and grow the covariance."""
         prm = self.params
-        if not predicted.is_finite():
-            predicted = self._pose
-        self._motion.coast(scan.stamp_ns)
+        predicted = pred.pose if pred.pose.is_finite() else self._pose
+        kf = self._keyframe
+        if pred.odometry:
+            # The odometry is a measurement: the pose follows it, as uncertain as it is.
+            self._motion.update(self._pose.between(predicted), scan.stamp_ns)
+            cov = self._pose_cov(kf, pred) if kf is not None and not keyframe_made else self._cov
+            if kf is not None and not keyframe_made and pred.x_kf is not None:
+                self._rel_cov = pred.cov
+        else:
+            self._motion.coast(scan.stamp_ns)
+            lost = np.diag([prm.lost_sigma_m**2, prm.lost_sigma_m**2, prm.lost_sigma_rad**2])
+            cov = self._cov + lost
+            if keyframe_made:
+                self._kf_cov = cov
+        if not np.all(np.isfinite(cov)):
+            cov = np.diag([1e6, 1e6, 1e6])
         self._pose = predicted
-        cov = np.diag([prm.lost_sigma_m**2, prm.lost_sigma_m**2, prm.lost_sigma_rad**2])
+        self._cov = cov
         velocity = self._motion.velocity
         if not all(map(math.isfinite, velocity)):
             velocity = (0.0, 0.0, 0.0)
@@ -317,6 +571,7 @@ class RobustEstimator:
             degenerate=True,
             updated=False,
             compute_s=time.perf_counter() - t0,
+            odometry_fused=pred.odometry,
         )
 
 
@@ -328,6 +583,15 @@ def _usable(feats: Features, min_points: int) -> bool:
         return True
     on_lines = int((feats.lines.stop - feats.lines.start).sum()) if n_lines else 0
     return n_lines == 1 and feats.xy.shape[0] - on_lines >= min_points
+
+
+def _mean_velocity(motion: FloatArray, tau: FloatArray) -> tuple[float, float, float]:
+    """The constant velocity (laser frame) closest to the beams' motion (n, 3) at times τ."""
+    tt = float(tau @ tau)
+    if tt <= 0.0:
+        return (0.0, 0.0, 0.0)
+    vx, vy, w = (tau @ motion / tt).tolist()
+    return (vx, vy, w)
 
 
 def _bend_m(a: tuple[float, float, float], b: tuple[float, float, float], tau_s: float) -> float:
@@ -369,3 +633,26 @@ def _pair_information(
     inv[:, 0, 1] = inv[:, 1, 0] = -b * inv_det
     inv[:, 1, 1] = a * inv_det
     return np.asarray(inv)
+
+
+def _inverse3(m: FloatArray) -> FloatArray:
+    """The inverse of a symmetric positive 3×3 (an information or a covariance)."""
+    return np.asarray(np.linalg.inv(0.5 * (m + m.T)))
+
+
+# The odometry scale is learnt over about this many scans' worth (1 / the rate).
+ODOMETRY_SCALE_RATE = 0.05
+_SCALE = np.array([1.0, 1.0, LEVER_M])  # (x, y, θ) → the lever-scaled coordinates
+
+
+def _to_scaled(x: FloatArray) -> FloatArray:
+    return np.asarray(x * _SCALE)
+
+
+def _from_scaled(u: FloatArray) -> FloatArray:
+    return np.asarray(u / _SCALE)
+
+
+def _unscaled_projector(weak: FloatArray) -> FloatArray:
+    """The projector, in (x, y, θ), onto the weak directions given in scaled coordinates."""
+    return np.asarray((weak @ weak.T) * _SCALE[None, :] / _SCALE[:, None])

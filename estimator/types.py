@@ -83,6 +83,10 @@ class PoseEstimate:
         updated: the scan was used; False means the pose is predicted only.
         corners: the corners of this scan, laser frame, with match flags.
         compute_s: the estimator's own time for this scan.
+        odometry_fused: wheel odometry entered this scan's solve.
+        lidar_rejected: the lidar disagreed with the odometry beyond both uncertainties (a
+            wrong minimum, an aliased rack, a person filling the view): the odometry carried
+            the pose.
     """
 
     stamp_ns: int
@@ -96,3 +100,5 @@ class PoseEstimate:
     updated: bool = True
     corners: tuple[Corner, ...] = ()
     compute_s: float = 0.0
+    odometry_fused: bool = False
+    lidar_rejected: bool = False

@@ -454,23 +454,37 @@ def _office() -> list[list[float]]:
     return _polyline([(x0, height), (x0, y0), (d0, y0)]) + _polyline([(d1, y0), (width, y0)])
 
 
-def _rack_side(y_front: float, facing_south: bool, rng: np.random.Generator) -> list[list[float]]:
-    """One rack side: uprights at every bay boundary (front and back) and floor-level pallets."""
+def _rack_side(
+    y_front: float,
+    facing_south: bool,
+    rng: np.random.Generator,
+    *,
+    x0_m: float = RACK_X0_M,
+    n_bays: int = N_BAYS,
+    pallets: bool = True,
+) -> list[list[float]]:
+    """One rack side: uprights at every bay boundary (front and back) and floor-level pallets.
+
+    The row starts at x0_m and has n_bays bays of BAY_M; without `pallets`, only the uprights
+    (and no draws from `rng`).
+    """
     segments: list[list[float]] = []
     sign = 1.0 if facing_south else -1.0  # direction from the front face into the rack
     uw, ud = UPRIGHT_M
-    for i in range(N_BAYS + 1):
-        x = RACK_X0_M + i * BAY_M
+    for i in range(n_bays + 1):
+        x = x0_m + i * BAY_M
         for depth in (ud / 2, RACK_DEPTH_M - ud / 2):
             segments += _box(x, y_front + sign * depth, uw, ud)
+    if not pallets:
+        return segments
     pw, pd = PALLET_M
     per_bay = 3
     gap = (BAY_M - uw - per_bay * pw) / (per_bay + 1)
-    for i in range(N_BAYS):
+    for i in range(n_bays):
         for j in range(per_bay):
             if rng.random() < 0.15:  # an empty slot: the lidar sees into the rack
                 continue
-            x = RACK_X0_M + i * BAY_M + uw / 2 + gap * (j + 1) + pw * (j + 0.5)
+            x = x0_m + i * BAY_M + uw / 2 + gap * (j + 1) + pw * (j + 0.5)
             x += rng.uniform(-0.03, 0.03)
             inset = 0.05 + rng.uniform(-0.03, 0.03)  # pallets are pushed in, not quite flush
             yaw = math.radians(rng.uniform(-2.0, 2.0))
@@ -508,3 +522,45 @@ def default_warehouse(seed: int = 0) -> World:
         Mover((10.0, 1.7), (28.5, 1.7), period_s=48.0, phase_s=11.0),  # staging, along the docks
     )
     return World(np.array(segments), movers=people)
+
+
+# --------------------------------------------------------------------------------------------
+# Degenerate scenes: what a scan matcher finds hard
+
+
+def corridor_world(length_m: float = 25.0, width_m: float = 2.5) -> World:
+    """Two bare parallel walls, y = ±width/2 from x = 0 to x = length_m, open at both ends.
+
+    Nothing else: beyond either end a ray meets nothing at any range. Inside, a scan sees two
+    parallel lines, which fix y and the heading but say nothing about x (the far ends of the
+    walls, where in range, are the only hint).
+    """
+    if not (length_m > 0.0 and width_m > 0.0):
+        raise ValueError(f"need length_m > 0 and width_m > 0, got {length_m}, {width_m}")
+    half = width_m / 2.0
+    return World(np.array([[0.0, -half, length_m, -half], [0.0, half, length_m, half]]))
+
+
+def rack_aisle_world(
+    n_bays: int = 16, aisle_width_m: float = 3.0, *, pallets: bool = False, seed: int = 0
+) -> World:
+    """A straight aisle along x between two single rack rows, and nothing else.
+
+    The rows (the default warehouse's racks, `BAY_M` = 2.7 m bays, uprights at the front and back
+    of every bay boundary) run from x = 0 to x = n_bays·BAY_M, their front faces at
+    y = ±aisle_width_m/2. Without `pallets` the scene is exactly periodic along x with the
+    upright pitch, which aliases a matcher; with them, the seed leaves some slots empty as in
+    `default_warehouse`.
+    """
+    if n_bays < 1 or not aisle_width_m > 0.0:
+        raise ValueError(f"need n_bays >= 1 and aisle_width_m > 0, got {n_bays}, {aisle_width_m}")
+    rng = np.random.default_rng(seed)
+    half = aisle_width_m / 2.0
+    segments = [
+        segment
+        for y_front, facing_south in ((half, True), (-half, False))  # the north row, the south
+        for segment in _rack_side(
+            y_front, facing_south, rng, x0_m=0.0, n_bays=n_bays, pallets=pallets
+        )
+    ]
+    return World(np.array(segments))

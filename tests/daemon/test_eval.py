@@ -91,11 +91,11 @@ class TestEvalOnSimulatedLog:
         says so, the local errors stay small, and the odometry itself scores ~0."""
         log, rel = write_sim_log(tmp_path, 60, odometry=True)
         r = run_eval(str(log), "--relations", str(rel), "--odometry")
-        assert r["odometry_prior"] is True and r["scans"] == 60
+        assert r["odometry_fused"] is True and r["scans"] == 60
         local = r["local"]
         assert local["trans_m"]["mean"] < 0.02 and local["rot_deg"]["mean"] < 0.3  # type: ignore[index]
         assert r["odometry"]["local"]["trans_m"]["mean"] < 1e-3  # type: ignore[index]
-        assert run_eval(str(log), "--relations", str(rel))["odometry_prior"] is False
+        assert run_eval(str(log), "--relations", str(rel))["odometry_fused"] is False
 
     def test_paper_mode_runs_and_stays_finite(self, tmp_path: Path) -> None:
         """Paper mode runs the same log to the end and scores finite numbers."""

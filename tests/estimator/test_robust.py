@@ -10,6 +10,7 @@ import pytest
 from synthetic_scenes import cast, corridor, make_scan, polygon, pose_error, room
 
 from estimator import make_estimator
+from estimator.odometry import OdometryTrack
 from estimator.robust import RobustEstimator
 from estimator.scan import Scan
 from estimator.types import Pose2, PoseEstimate
@@ -212,35 +213,44 @@ def test_estimates_report_corners_time_and_velocity() -> None:
     assert last.velocity[0] == pytest.approx(0.2, abs=0.02)  # 2 cm per 0.1 s
 
 
-def test_a_motion_prior_replaces_the_constant_velocity_prediction() -> None:
-    """In a corridor (whose axis only the prediction fills) the robot speeds up: with the true
-    motion as the prior the position along the axis follows; with constant velocity it lags."""
+def test_wheel_odometry_fills_the_corridor_axis_that_constant_velocity_misses() -> None:
+    """In a corridor (whose axis only the prediction fills) the robot speeds up: with the
+    wheel odometry the position along the axis follows; with constant velocity it lags."""
     walls = corridor()
     box = [*walls, (-1.0, -1.0, -1.0, 1.0)]
     start = Pose2(0.0, 0.2, 0.0)
     ends = {}
-    for use_prior in (False, True):
+    for use_odometry in (False, True):
         est = RobustEstimator()
         est.reset(start)
+        track = OdometryTrack()
         poses = [start, start.compose(Pose2(0.05, 0.0, 0.0))]
+        for i, p in enumerate(poses):
+            track.add(i * PERIOD_NS, p)
         est.update(make_scan(box, poses[0], n_beams=360, fov_rad=2 * math.pi, stamp_ns=0))
         est.update(make_scan(box, poses[1], n_beams=360, fov_rad=2 * math.pi, stamp_ns=PERIOD_NS))
         for i in range(2, 20):
             step = Pose2(0.05 + 0.01 * i, 0.0, 0.0)  # accelerating
             poses.append(poses[-1].compose(step))
+            track.add(i * PERIOD_NS, poses[-1])
             scan = make_scan(walls, poses[-1], n_beams=180, fov_rad=math.pi, stamp_ns=i * PERIOD_NS)
-            e = est.update(scan, step if use_prior else None)
+            e = est.update(scan, track if use_odometry else None)
             assert_sane(e)
-        ends[use_prior] = pose_error(poses[-1], e.pose)[0]
+            assert e.odometry_fused == use_odometry
+            assert e.degenerate
+        ends[use_odometry] = pose_error(poses[-1], e.pose)[0]
     assert ends[True] < 0.02
     assert ends[False] > 0.5  # constant velocity misses the acceleration along the axis
-    # A non-finite prior is ignored, not propagated.
+    # Odometry that does not cover the scan's time is not used: the estimator carries on alone.
     est = RobustEstimator()
     est.reset(start)
-    est.update(make_scan(box, start, stamp_ns=0))
-    e = est.update(make_scan(box, start, stamp_ns=PERIOD_NS), Pose2(math.nan, 0.0, math.inf))
+    stale = OdometryTrack()
+    stale.add(0, start)
+    stale.add(PERIOD_NS // 5, start)  # 80 ms before the next scan: too old to extrapolate
+    est.update(make_scan(box, start, stamp_ns=0), stale)
+    e = est.update(make_scan(box, start, stamp_ns=PERIOD_NS), stale)
     assert_sane(e)
-    assert e.updated and pose_error(start, e.pose)[0] < 0.01
+    assert e.updated and not e.odometry_fused and pose_error(start, e.pose)[0] < 0.01
 
 
 def test_finish_builds_the_keyframe_index_early_and_changes_nothing() -> None:

@@ -1,0 +1,252 @@
+"""Wheel odometry as the estimator sees it: a validated, time-ordered track of the base's poses.
+
+A base controller publishes its own integrated pose (x, y, θ in its own frame) at 20–100 Hz on
+its own clock. Only increments between stamps mean anything, so the track keeps a short window of
+samples and answers "how did the laser move between t₀ and t₁" by interpolation, and the noise
+model says how far to trust that. Samples that cannot be fused — out of order, duplicated, with a
+jump no robot makes, not finite — are counted and dropped; a long silence breaks the track (no
+interpolation across it), and a clock that jumped back is detected and the track restarted.
+
+Not thread-safe: a producer on another thread hands the estimator a `snapshot()`.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import Counter
+from dataclasses import dataclass
+
+import numpy as np
+
+from estimator.scan import FloatArray
+from estimator.types import Pose2
+
+# Drop reasons, the keys of `OdometryTrack.dropped`.
+NON_FINITE = "non_finite"
+OUT_OF_ORDER = "out_of_order"
+DUPLICATE = "duplicate"
+ABSURD = "absurd"
+
+
+@dataclass(frozen=True, slots=True)
+class OdometryNoise:
+    """Noise of a wheel-odometry increment: a typical differential drive on a warehouse floor.
+
+    Standard deviations grow with the motion (wheel slip and scale errors are proportional to
+    it) and have a floor (encoder quantisation, timing). Odometry errors are systematic over
+    short increments, so the σ is proportional to the motion, not to its square root.
+
+    Attributes:
+        sigma_m_per_m: translation σ per metre travelled (scale error, slip).
+        sigma_rad_per_rad: heading σ per radian turned (the wheel base's uncertainty).
+        sigma_rad_per_m: heading σ per metre travelled (unequal wheel radii, uneven floor).
+        sigma_m_per_rad: translation σ per radian turned (a spin in place is not exactly in place).
+        floor_m: translation σ of any increment ...
+        floor_rad: ... and rotation σ.
+    """
+
+    sigma_m_per_m: float = 0.05
+    sigma_rad_per_rad: float = 0.05
+    sigma_rad_per_m: float = 0.02
+    sigma_m_per_rad: float = 0.02
+    floor_m: float = 0.002
+    floor_rad: float = math.radians(0.1)
+
+    def covariance(self, increment: Pose2) -> FloatArray:
+        """3×3 covariance of (x, y, θ) of `increment`, in the increment's start frame."""
+        d = math.hypot(increment.x_m, increment.y_m)
+        a = abs(increment.theta_rad)
+        s_t = self.floor_m + self.sigma_m_per_m * d + self.sigma_m_per_rad * a
+        s_r = self.floor_rad + self.sigma_rad_per_rad * a + self.sigma_rad_per_m * d
+        return np.diag([s_t * s_t, s_t * s_t, s_r * s_r])
+
+
+@dataclass(frozen=True, slots=True)
+class OdometryLimits:
+    """What a sample may imply before it is absurd, and when the track is stale or broken.
+
+    Attributes:
+        max_speed_mps: a sample implying a faster motion since the last one is absurd ...
+        max_yaw_rate_rps: ... or a faster turn.
+        max_gap_s: samples farther apart than this are not interpolated across.
+        extrapolate_s: a query this far past the newest sample extends its last velocity.
+        clock_jump_s: samples this far behind the newest mean the clock jumped back: restart.
+    """
+
+    max_speed_mps: float = 6.0
+    max_yaw_rate_rps: float = 12.0
+    max_gap_s: float = 0.5
+    extrapolate_s: float = 0.05
+    clock_jump_s: float = 1.0
+
+
+class OdometryTrack:
+    """The base's recent poses, validated as they arrive, interpolated on demand.
+
+    Args:
+        mount: the laser frame on the robot; `laser_*` answers are for the laser.
+        noise: the increments' noise model.
+        limits: plausibility and staleness.
+        horizon_s: samples older than this behind the newest are forgotten.
+    """
+
+    def __init__(
+        self,
+        mount: Pose2 = Pose2(),  # noqa: B008 (Pose2 is frozen)
+        noise: OdometryNoise | None = None,
+        limits: OdometryLimits | None = None,
+        horizon_s: float = 10.0,
+    ) -> None:
+        self.mount = mount
+        self.noise = noise if noise is not None else OdometryNoise()
+        self.limits = limits if limits is not None else OdometryLimits()
+        self._horizon_ns = round(horizon_s * 1e9)
+        self._t = np.zeros(0, dtype=np.int64)
+        self._xyt = np.zeros((0, 3))  # θ unwrapped, so that it interpolates
+        # Appended to in Python lists, turned to arrays only when queried after a change.
+        self._new_t: list[int] = []
+        self._new_xyt: list[tuple[float, float, float]] = []
+        self._last: tuple[int, float, float, float] | None = None
+        self.received = 0
+        self.accepted = 0
+        self.restarts = 0
+        self.dropped: Counter[str] = Counter()
+
+    # --- input -------------------------------------------------------------------------------
+
+    def add(self, stamp_ns: int, pose: Pose2) -> str | None:
+        """Take one sample of the base's integrated pose; None if kept, else why it was dropped."""
+        self.received += 1
+        reason = self._check(int(stamp_ns), pose)
+        if reason is not None:
+            self.dropped[reason] += 1
+            return reason
+        theta = pose.theta_rad
+        if self._last is not None:
+            # Unwrapped: the nearest turn to the last heading, so interpolation never spins.
+            theta = self._last[3] + math.remainder(pose.theta_rad - self._last[3], math.tau)
+        self._last = (int(stamp_ns), pose.x_m, pose.y_m, theta)
+        self._new_t.append(int(stamp_ns))
+        self._new_xyt.append((pose.x_m, pose.y_m, theta))
+        self.accepted += 1
+        return None
+
+    def _check(self, stamp_ns: int, pose: Pose2) -> str | None:
+        if not pose.is_finite() or max(abs(pose.x_m), abs(pose.y_m)) > 1e7:
+            return NON_FINITE
+        last = self._last
+        if last is None:
+            return None
+        t0, x0, y0, th0 = last
+        if stamp_ns == t0:
+            return DUPLICATE
+        if stamp_ns < t0:
+            if t0 - stamp_ns > self.limits.clock_jump_s * 1e9:
+                # The clock jumped back: what we hold is in the old time. Start again.
+                self.clear()
+                self.restarts += 1
+                return None
+            return OUT_OF_ORDER
+        dt = (stamp_ns - t0) * 1e-9
+        if dt <= self.limits.max_gap_s:
+            lim = self.limits
+            dist = math.hypot(pose.x_m - x0, pose.y_m - y0)
+            turn = abs(math.remainder(pose.theta_rad - th0, math.tau))
+            # A small allowance over the limits for jitter in the base's own stamps.
+            if dist > lim.max_speed_mps * dt + 0.05 or turn > lim.max_yaw_rate_rps * dt + 0.05:
+                return ABSURD
+        return None
+
+    def clear(self) -> None:
+        """Forget every sample (the counters stay)."""
+        self._t = np.zeros(0, dtype=np.int64)
+        self._xyt = np.zeros((0, 3))
+        self._new_t.clear()
+        self._new_xyt.clear()
+        self._last = None
+
+    def snapshot(self) -> OdometryTrack:
+        """A copy holding the same samples, for another thread to query."""
+        self._flush()
+        out = OdometryTrack(self.mount, self.noise, self.limits)
+        out._horizon_ns = self._horizon_ns
+        out._t, out._xyt, out._last = self._t, self._xyt, self._last
+        out.received, out.accepted, out.restarts = self.received, self.accepted, self.restarts
+        out.dropped = Counter(self.dropped)
+        return out
+
+    def _flush(self) -> None:
+        if self._new_t:
+            t = np.concatenate((self._t, np.array(self._new_t, dtype=np.int64)))
+            xyt = np.concatenate((self._xyt, np.array(self._new_xyt).reshape(-1, 3)))
+            keep = t >= t[-1] - self._horizon_ns
+            self._t, self._xyt = t[keep], xyt[keep]
+            self._new_t.clear()
+            self._new_xyt.clear()
+
+    # --- queries -----------------------------------------------------------------------------
+
+    @property
+    def newest_ns(self) -> int | None:
+        """Stamp of the newest sample kept, or None when there is none."""
+        return self._last[0] if self._last is not None else None
+
+    def __len__(self) -> int:
+        self._flush()
+        return int(self._t.shape[0])
+
+    def base_poses_at(self, stamps_ns: np.ndarray) -> FloatArray | None:
+        """The base's poses (n, 3; θ unwrapped) at each stamp, or None if any stamp is not
+        covered: before the oldest sample, in a gap longer than `max_gap_s`, or more than
+        `extrapolate_s` past the newest."""
+        self._flush()
+        t, xyt = self._t, self._xyt
+        q = np.asarray(stamps_ns, dtype=np.int64)
+        if t.shape[0] < 2 or q.size == 0:
+            return None
+        lim = self.limits
+        if q.min() < t[0] or q.max() > t[-1] + lim.extrapolate_s * 1e9:
+            return None
+        k = np.clip(np.searchsorted(t, q, side="right") - 1, 0, t.shape[0] - 2)
+        span = (t[k + 1] - t[k]).astype(np.float64)
+        if np.any(span > lim.max_gap_s * 1e9):
+            return None
+        u = ((q - t[k]).astype(np.float64) / span)[:, None]
+        return np.asarray(xyt[k] + u * (xyt[k + 1] - xyt[k]))
+
+    def laser_between(self, t0_ns: int, t1_ns: int) -> Pose2 | None:
+        """The laser's motion from t₀ to t₁, in its frame at t₀, or None if not covered."""
+        poses = self.base_poses_at(np.array([t0_ns, t1_ns]))
+        if poses is None:
+            return None
+        (x0, y0, th0), (x1, y1, th1) = poses.tolist()
+        c, s = math.cos(th0), math.sin(th0)
+        dx, dy = x1 - x0, y1 - y0
+        # Unwrapped θ keeps a full turn a full turn; `Pose2` wraps it (a scan never turns 180°).
+        base = Pose2(c * dx + s * dy, -s * dx + c * dy, th1 - th0)
+        m = self.mount
+        return m.inverse().compose(base).compose(m)
+
+    def laser_motion_during(self, stamp_ns: int, offsets_s: FloatArray) -> FloatArray | None:
+        """The laser's pose at each beam time `stamp + offset` in its frame at the stamp:
+        (n, 3) of x, y, θ, or None if not covered. For the deskew."""
+        q = np.concatenate(([stamp_ns], stamp_ns + np.round(offsets_s * 1e9).astype(np.int64)))
+        poses = self.base_poses_at(q)
+        if poses is None:
+            return None
+        x0, y0, th0 = poses[0].tolist()
+        c, s = math.cos(th0), math.sin(th0)
+        dx, dy, dth = poses[1:, 0] - x0, poses[1:, 1] - y0, poses[1:, 2] - th0
+        bx, by = c * dx + s * dy, -s * dx + c * dy  # the base's motion in its frame at the stamp
+        # Laser = mount⁻¹ ∘ base ∘ mount: p_l = R(−m)(b + R(dθ) m_t − m_t).
+        m = self.mount
+        cm, sm = math.cos(m.theta_rad), math.sin(m.theta_rad)
+        cd, sd = np.cos(dth), np.sin(dth)
+        px = bx + cd * m.x_m - sd * m.y_m - m.x_m
+        py = by + sd * m.x_m + cd * m.y_m - m.y_m
+        return np.column_stack((cm * px + sm * py, -sm * px + cm * py, dth))
+
+    def covariance(self, increment: Pose2) -> FloatArray:
+        """The noise model's covariance of a laser increment (rotation-invariant model: the
+        mount changes nothing but the frame of an isotropic translation σ)."""
+        return self.noise.covariance(increment)
