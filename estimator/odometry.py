@@ -45,12 +45,14 @@ class OdometryNoise:
         floor_rad: ... and rotation σ.
     """
 
-    sigma_m_per_m: float = 0.05
-    sigma_rad_per_rad: float = 0.05
-    sigma_rad_per_m: float = 0.02
-    sigma_m_per_rad: float = 0.02
-    floor_m: float = 0.002
-    floor_rad: float = math.radians(0.1)
+    # Wide enough for the shared logs' robots, whose wheels and lidar disagree per scan by
+    # 5 mm / 0.1–0.3° in the median and 2 cm / 1–3° at the 95th percentile.
+    sigma_m_per_m: float = 0.1
+    sigma_rad_per_rad: float = 0.1
+    sigma_rad_per_m: float = 0.035
+    sigma_m_per_rad: float = 0.05
+    floor_m: float = 0.01
+    floor_rad: float = math.radians(0.5)
 
     def covariance(self, increment: Pose2) -> FloatArray:
         """3×3 covariance of (x, y, θ) of `increment`, in the increment's start frame."""
