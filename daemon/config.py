@@ -16,6 +16,9 @@ import msgspec
 from protocol.keys import InvalidKeyError, validate_robot_id
 
 PositiveSeconds = Annotated[float, msgspec.Meta(gt=0.0, le=3600.0)]
+# Odometry noise figures: σ per unit of motion, and floors (NaN and inf fail the bounds too).
+NoisePerUnit = Annotated[float, msgspec.Meta(ge=0.0, le=1.0)]
+NoiseFloor = Annotated[float, msgspec.Meta(gt=0.0, le=1.0)]
 
 
 class ConfigError(Exception):
@@ -68,7 +71,10 @@ class SimConfig(_Section, frozen=True, kw_only=True):
     """[sim]: the simulated lidar used when `lidar.model = "sim"`.
 
     `rate_hz = 0` and `beams = 0` keep the sensor model's own figures; `link` is a stable symlink
-    to the pty (like udev's /dev/lidar), "" for none.
+    to the pty (like udev's /dev/lidar), "" for none. `scenario` names a route of
+    `drivers.sim.scenarios` (e.g. "warehouse-turns"; it ends at rest), "" for the default loop.
+    `odometry` makes the simulated base publish its wheel odometry on `[odometry] key` at
+    `odometry_rate_hz`, as a real base would (and `[odometry] source = "auto"` then fuses it).
     """
 
     model: Literal["rplidar", "ld06", "hokuyo"] = "rplidar"
@@ -77,12 +83,61 @@ class SimConfig(_Section, frozen=True, kw_only=True):
     seed: int = 0
     people: bool = True
     link: str = ""
+    scenario: str = ""
+    odometry: bool = True
+    odometry_rate_hz: Annotated[float, msgspec.Meta(ge=1.0, le=1000.0)] = 50.0
+
+    def __post_init__(self) -> None:
+        if self.scenario and not self.scenario.replace("-", "").replace("_", "").isalnum():
+            raise ValueError(f"sim scenario {self.scenario!r} is not a scenario name")
 
 
 class EstimatorConfig(_Section, frozen=True, kw_only=True):
-    """[estimator] mode: robust (the default) or paper (the published method)."""
+    """[estimator] mode: robust (the default) or paper (the published method).
+
+    `max_speed_mps` and `max_yaw_rate_rps` are the robot's physical limits: the robust estimator
+    never reports a faster motion (an AMR: about 2 m/s and 3 rad/s; the defaults leave margin),
+    and wheel odometry implying more than twice them is dropped as absurd.
+    """
 
     mode: Literal["robust", "paper"] = "robust"
+    max_speed_mps: Annotated[float, msgspec.Meta(gt=0.0, le=50.0)] = 3.0
+    max_yaw_rate_rps: Annotated[float, msgspec.Meta(gt=0.0, le=50.0)] = 4.0
+
+
+class OdometryConfig(_Section, frozen=True, kw_only=True):
+    """[odometry]: the base's wheel odometry, fused with the scans.
+
+    `source`: "zenoh" subscribes to `key`; "none" runs on the lidar alone; "auto" (the default)
+    is "zenoh" when the embedded simulated lidar publishes its base's odometry (`lidar.model =
+    "sim"` and `sim.odometry`), else "none" (a real base is the robot's choice). `key` defaults
+    to robots/{robot}/base/odom (a literal `{robot}` in it is replaced by the robot id). No
+    usable sample for `stale_s` makes status say stale. Samples stamped further than
+    `max_clock_offset_s` from this host's clock cannot be aligned with the scans and are
+    dropped (a base without a synchronised clock). The σ figures are the odometry's noise
+    (`estimator.OdometryNoise`): per metre travelled, per radian turned, and floors.
+    """
+
+    source: Literal["auto", "none", "zenoh"] = "auto"
+    key: str = ""
+    stale_s: Annotated[float, msgspec.Meta(gt=0.0, le=60.0)] = 0.5
+    max_clock_offset_s: Annotated[float, msgspec.Meta(gt=0.0, le=3600.0)] = 2.0
+    sigma_m_per_m: NoisePerUnit = 0.05
+    sigma_rad_per_rad: NoisePerUnit = 0.05
+    sigma_rad_per_m: NoisePerUnit = 0.02
+    sigma_m_per_rad: NoisePerUnit = 0.02
+    floor_m: NoiseFloor = 0.002
+    floor_rad: NoiseFloor = 0.0017453292519943296  # 0.1°
+
+    def __post_init__(self) -> None:
+        if self.key:
+            check = self.key.replace("{robot}", "r")
+            chunks = check.split("/")
+            if any(not c for c in chunks) or any(ch in check for ch in "*$#?{} "):
+                raise ValueError(
+                    f"odometry key {self.key!r} must be a concrete Zenoh key: chunks separated "
+                    "by '/', none empty, no '*', '$', '#', '?' or spaces"
+                )
 
 
 class ZenohConfig(_Section, frozen=True, kw_only=True):
@@ -142,6 +197,30 @@ class Config(_Section, frozen=True, kw_only=True):
     zenoh: ZenohConfig = msgspec.field(default_factory=ZenohConfig)
     log: LogConfig = msgspec.field(default_factory=LogConfig)
     daemon: DaemonConfig = msgspec.field(default_factory=DaemonConfig)
+    odometry: OdometryConfig = msgspec.field(default_factory=OdometryConfig)
+
+
+def odometry_source(config: Config) -> Literal["none", "zenoh"]:
+    """`[odometry] source` with "auto" resolved (see `OdometryConfig`)."""
+    source = config.odometry.source
+    if source == "auto":
+        return "zenoh" if sim_publishes_odometry(config) else "none"
+    return source
+
+
+def sim_publishes_odometry(config: Config) -> bool:
+    """The embedded simulated lidar's base publishes wheel odometry."""
+    return config.lidar.model == "sim" and config.sim.odometry
+
+
+def odometry_key(config: Config) -> str:
+    """The key of the base's wheel odometry: `[odometry] key`, or robots/{robot}/base/odom."""
+    from protocol.keys import base_odom_key
+
+    key = config.odometry.key
+    if not key:
+        return base_odom_key(config.robot.id)
+    return key.replace("{robot}", config.robot.id)
 
 
 def parse_config(
@@ -223,10 +302,14 @@ __all__ = [
     "LidarConfig",
     "LogConfig",
     "Mount",
+    "OdometryConfig",
     "RobotConfig",
     "SimConfig",
     "ZenohConfig",
     "load_config",
+    "odometry_key",
+    "odometry_source",
     "parse_config",
+    "sim_publishes_odometry",
     "to_toml",
 ]

@@ -2,21 +2,24 @@
 
 `lidar.model = "sim"` starts the drivers' fake device (in this process, on a pty, in the
 simulated warehouse) and then reads it exactly as hardware: `make_driver(sim.model, pty path)`,
-through the serial transport and the real frame decoder.
+through the serial transport and the real frame decoder. With `sim.odometry` its simulated base
+also publishes wheel odometry on `[odometry] key` once the daemon's session is open.
 """
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from functools import partial
 from typing import TYPE_CHECKING
 
-from daemon.config import Config, ConfigError, LidarConfig
+from daemon.config import Config, ConfigError, LidarConfig, odometry_key, sim_publishes_odometry
 from daemon.logging import get_logger
 from daemon.service import Device
 
 if TYPE_CHECKING:
+    import zenoh
+
     from drivers.fake import SimDevice
 
 log = get_logger(__name__)
@@ -61,7 +64,25 @@ def open_device_source(config: Config) -> Iterator[Device]:
             beams=fake.simulator.sensor.n_beams,
         )
         factory = partial(make_driver, sim.model, port, None)
-        yield Device(factory, port, f"sim/{sim.model}:{port}", DeviceError)
+        side = partial(_sim_odometry, config, fake) if sim_publishes_odometry(config) else None
+        yield Device(factory, port, f"sim/{sim.model}:{port}", DeviceError, side)
+
+
+def _sim_odometry(config: Config, fake: SimDevice, session: zenoh.Session) -> Callable[[], None]:
+    """Start the simulated base's wheel odometry on the daemon's own session."""
+    from daemon.sim_odometry import start_sim_odometry
+    from protocol.codec import Codec
+
+    key = odometry_key(config)
+    log.info("sim_odometry", key=key, rate_hz=config.sim.odometry_rate_hz)
+    return start_sim_odometry(
+        session,
+        fake,
+        key,
+        rate_hz=config.sim.odometry_rate_hz,
+        seed=config.sim.seed,
+        codec=Codec(config.zenoh.encoding),
+    )
 
 
 def make_sim_device(config: Config) -> SimDevice:
@@ -72,10 +93,11 @@ def make_sim_device(config: Config) -> SimDevice:
     """
     import dataclasses
 
+    from daemon.sim_odometry import sim_world_and_motion
     from drivers.fake.hokuyo import FakeHokuyo
     from drivers.fake.ld06 import FakeLd06
     from drivers.fake.rplidar import FakeRplidar
-    from drivers.sim import SENSORS, Simulator, default_trajectory, default_warehouse
+    from drivers.sim import SENSORS, Simulator
     from estimator.types import Pose2
 
     sim, mount = config.sim, config.lidar.mount
@@ -89,9 +111,13 @@ def make_sim_device(config: Config) -> SimDevice:
         sensor = dataclasses.replace(sensor, **changes)  # type: ignore[arg-type]
     except ValueError as exc:
         raise ConfigError(f"sim: {exc}") from None
+    try:
+        world, motion = sim_world_and_motion(sim.scenario, sim.seed)
+    except ValueError as exc:
+        raise ConfigError(f"sim: {exc}") from None
     simulator = Simulator(
-        default_warehouse(sim.seed),
-        default_trajectory(),
+        world,
+        motion,
         sensor,
         mount=Pose2(mount.x, mount.y, mount.yaw),
         seed=sim.seed,

@@ -10,6 +10,7 @@ odometry is scored on the same relations for comparison.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import math
 import sys
@@ -88,6 +89,7 @@ def run(args: argparse.Namespace) -> int:
 
     estimator = make_estimator(args.mode)
     track: OdometryTrack | None = None
+    clock = _MonotonicClock()
     stamps: list[float] = []
     poses: list[tuple[float, float, float]] = []
     odom_laser: list[tuple[float, float, float]] = []
@@ -101,15 +103,19 @@ def run(args: argparse.Namespace) -> int:
                 continue
             offset = item.laser_offset or header_offset or Pose2()
             o = item.odom_robot.compose(offset)  # the laser's pose by wheel odometry
+            scan = item.scan
             if args.odometry:
                 if track is None or track.mount != offset:
                     track = OdometryTrack(mount=offset)
-                # A CARMEN line's odometry is the base's pose at the line's stamp.
-                track.add(item.scan.stamp_ns, item.odom_robot)
+                # A line's odometry is the base's pose at the line's scan, whatever its stamp
+                # says; some logs' stamps step back or bunch (Intel), so the scan and its
+                # odometry share a clock that only moves on.
+                scan = dataclasses.replace(scan, stamp_ns=clock.tick(scan.stamp_ns))
+                track.add(scan.stamp_ns, item.odom_robot)
             # Estimator's own time per scan, all of it (update and the work it leaves for
             # later), not the log parsing.
             t0 = time.perf_counter()
-            estimate = estimator.update(item.scan, track)
+            estimate = estimator.update(scan, track)
             estimator.finish()
             times_s.append(time.perf_counter() - t0)
             updated += estimate.updated
@@ -214,3 +220,26 @@ def _table(r: dict[str, Any]) -> str:
     if r["missing_relations"]:
         lines.append(f"({r['missing_relations']} relations outside the scans processed)")
     return "\n".join(lines)
+
+
+class _MonotonicClock:
+    """Log stamps made to move on: a stamp that steps back or comes less than a quarter of the
+    usual period after the last is put one usual period after it."""
+
+    def __init__(self) -> None:
+        self._last_ns: int | None = None
+        self._period_ns = 0
+
+    def tick(self, stamp_ns: int) -> int:
+        last = self._last_ns
+        if last is None:
+            self._last_ns = stamp_ns
+            return stamp_ns
+        step = stamp_ns - last
+        if step > 0 and (self._period_ns == 0 or step >= self._period_ns // 4):
+            # The usual period: a slow average of the plausible steps.
+            self._period_ns = step if self._period_ns == 0 else (7 * self._period_ns + step) // 8
+        else:
+            stamp_ns = last + max(self._period_ns, 1_000_000)
+        self._last_ns = stamp_ns
+        return stamp_ns

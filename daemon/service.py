@@ -12,6 +12,7 @@ once here and undeclared in reverse order before the session closes.
 
 from __future__ import annotations
 
+import math
 import threading
 import time
 from collections.abc import Callable, Iterable, Iterator
@@ -22,19 +23,30 @@ from typing import Any
 import zenoh
 
 from daemon import sdnotify
-from daemon.config import Config
+from daemon.config import Config, EstimatorConfig, odometry_key, odometry_source
 from daemon.frames import MountTransform
 from daemon.logging import get_logger
+from daemon.odometry import OdometryInput
 from daemon.reader import Driver, Reader
 from daemon.slot import LatestSlot
 from daemon.worker import Worker
 from daemon.zenoh_session import open_session
-from estimator import make_estimator
+from estimator import Estimator, make_estimator
 from estimator.scan import Scan
 from estimator.types import Pose2, wrap_angle
 from protocol.codec import Codec, CodecError
 from protocol.keys import robot_keys
-from protocol.messages import Corners, Counters, ErrorReply, Pose, SetPoseReply, State, Status
+from protocol.messages import (
+    Corners,
+    Counters,
+    ErrorReply,
+    OdometryState,
+    OdometryStatus,
+    Pose,
+    SetPoseReply,
+    State,
+    Status,
+)
 
 log = get_logger(__name__)
 
@@ -44,12 +56,31 @@ JOIN_TIMEOUT_S = 1.5  # shutdown must finish within 2 s of SIGTERM
 
 @dataclass(frozen=True, slots=True)
 class Device:
-    """How to reach the lidar: a driver factory, the port and the error meaning "reconnect"."""
+    """How to reach the lidar: a driver factory, the port and the error meaning "reconnect".
+
+    `side_publisher`, when set, is called with the session once it is open and returns the
+    function that stops it: the embedded simulator's wheel odometry.
+    """
 
     make_driver: Callable[[], Driver]
     port: str
     label: str
     device_error: type[Exception]
+    side_publisher: Callable[[zenoh.Session], Callable[[], None]] | None = None
+
+
+def build_estimator(config: EstimatorConfig) -> Estimator:
+    """The estimator of `[estimator]`, with the robot's physical limits in robust mode."""
+    if config.mode == "robust":
+        from estimator.params import RobustParams
+        from estimator.robust import RobustEstimator
+
+        return RobustEstimator(
+            RobustParams(
+                max_speed_mps=config.max_speed_mps, max_yaw_rate_rps=config.max_yaw_rate_rps
+            )
+        )
+    return make_estimator(config.mode)
 
 
 class Daemon:
@@ -74,16 +105,30 @@ class Daemon:
         self.stopping = False
         self._slot: LatestSlot[Scan] = LatestSlot()
         mount = config.lidar.mount
+        mount_pose = Pose2(mount.x, mount.y, mount.yaw)
         self.reader = Reader(
             device.make_driver, self._slot, device.port, config.daemon, stop, device.device_error
         )
+        self.odometry: OdometryInput | None = None
+        if odometry_source(config) == "zenoh":
+            # Twice the physical limits: a sample beyond them is a glitch, not a fast robot
+            # (the margin absorbs jitter in the base's own stamps).
+            self.odometry = OdometryInput(
+                odometry_key(config),
+                config.odometry,
+                mount_pose,
+                max_speed_mps=2.0 * config.estimator.max_speed_mps,
+                max_yaw_rate_rps=2.0 * config.estimator.max_yaw_rate_rps,
+                codec=self.codec,
+            )
         self.worker = Worker(
             config.robot.id,
-            make_estimator(config.estimator.mode),
+            build_estimator(config.estimator),
             self._slot,
-            MountTransform(Pose2(mount.x, mount.y, mount.yaw)),
+            MountTransform(mount_pose),
             self._publish_scan,
             stop,
+            self.odometry,
         )
         self._pose_pub: Any = None
         self._corners_pub: Any = None
@@ -128,6 +173,9 @@ class Daemon:
             session.declare_queryable(self.keys.set_pose, self._on_set_pose, complete=True),
         ]
         token = session.liveliness().declare_token(self.keys.alive)
+        if self.odometry is not None:
+            self.odometry.declare(session)
+        stop_side = self.device.side_publisher(session) if self.device.side_publisher else None
         threads = [
             threading.Thread(target=self.reader.run, name="lidarloc-reader", daemon=True),
             threading.Thread(target=self.worker.run, name="lidarloc-worker", daemon=True),
@@ -147,6 +195,10 @@ class Daemon:
                 if thread.is_alive():
                     log.warning("thread_not_joined", thread=thread.name)
             self._publish_status()  # the last word: state "stopping"
+            if stop_side is not None:
+                stop_side()
+            if self.odometry is not None:
+                self.odometry.undeclare()
             token.undeclare()  # type: ignore[no-untyped-call]
             for queryable in queryables:
                 queryable.undeclare()  # type: ignore[no-untyped-call]
@@ -166,7 +218,10 @@ class Daemon:
             keys=self.keys.all,
             encoding=self.codec.encoding,
             watchdog_s=watchdog_s,
+            odometry=self.odometry.key if self.odometry is not None else "none",
         )
+        odometry_state = self._odometry_state()
+        odometry_logged_s = -math.inf
         next_status_s = time.monotonic() + cfg.status_period_s
         next_ping_s = time.monotonic()
         while not self.stop.wait(0.05):
@@ -177,6 +232,16 @@ class Daemon:
                 state = new_state
                 sdnotify.status(self._status_line(state))
                 next_status_s = now_s  # tell subscribers at once, not at the next tick
+            new_odometry_state = self._odometry_state()
+            if new_odometry_state != odometry_state:
+                # A base slower than stale_s flips ok/stale every sample: log at most every 10 s.
+                quiet = now_s - odometry_logged_s < 10.0
+                (log.debug if quiet else log.info)(
+                    "odometry_state_changed", old=odometry_state, new=new_odometry_state
+                )
+                odometry_logged_s = odometry_logged_s if quiet else now_s
+                odometry_state = new_odometry_state
+                next_status_s = now_s
             if now_s >= next_status_s:
                 self._publish_status(state)
                 next_status_s = now_s + cfg.status_period_s
@@ -218,6 +283,9 @@ class Daemon:
             return "degraded"  # scans arrive but the estimator cannot use most of them
         return "ok"
 
+    def _odometry_state(self) -> OdometryState:
+        return self.odometry.state if self.odometry is not None else "none"
+
     def _status_line(self, state: State) -> str:
         error = self.reader.last_error if state == "no_device" else ""
         return f"{state}: {self.device.label}" + (f" ({error})" if error else "")
@@ -255,6 +323,7 @@ class Daemon:
             device_info=dict(self.reader.device_info),
             pipeline_ms_median=pipeline_median_ms,
             pipeline_ms_p99=pipeline_p99_ms,
+            odometry=self.odometry.status() if self.odometry is not None else OdometryStatus(),
         )
 
     # -- publishing (worker and main thread) ---------------------------------------------------

@@ -17,11 +17,12 @@ import numpy as np
 
 from daemon.frames import MountTransform
 from daemon.logging import get_logger
+from daemon.odometry import OdometryInput
 from daemon.slot import LatestSlot
 from estimator import Estimator
 from estimator.scan import Scan
 from estimator.types import Pose2, PoseEstimate, wrap_angle
-from protocol.messages import Corner, Corners, Pose
+from protocol.messages import Corner, Corners, Pose, PoseSource
 
 log = get_logger(__name__)
 
@@ -38,6 +39,7 @@ class Worker:
         mount: laser-to-robot conversion.
         publish: called with (pose, corners) for each scan, on this thread.
         stop: set to end `run` within about 0.1 s.
+        odometry: the wheel odometry input, if any: its snapshot goes into each update.
     """
 
     def __init__(
@@ -48,8 +50,10 @@ class Worker:
         mount: MountTransform,
         publish: Callable[[Pose, Corners], None],
         stop: threading.Event,
+        odometry: OdometryInput | None = None,
     ) -> None:
         self._robot = robot
+        self._odometry = odometry
         self._estimator = estimator
         self._slot = slot
         self._mount = mount
@@ -106,7 +110,9 @@ class Worker:
             self._restart_from(self._last_laser)  # continue from where the gap began
         discontinuity, self._flag_next = self._flag_next, False
 
-        est = self._estimator.update(scan)
+        odometry = self._odometry
+        track = odometry.snapshot() if odometry is not None else None
+        est = self._estimator.update(scan, odometry=track)
         if not est.pose.is_finite():
             self.compute_s.append(est.compute_s)
             self.errors += 1
@@ -121,6 +127,8 @@ class Worker:
         self.recent_updated.append(est.updated)
         if not est.updated:
             self.not_updated += 1
+        if odometry is not None:
+            odometry.count(est.odometry_fused, est.lidar_rejected)
         pose, corners = self._messages(est, discontinuity, scan.seq)
         self.latest_pose = pose
         self.seq += 1
@@ -164,6 +172,7 @@ class Worker:
             updated=bool(est.updated),
             discontinuity=discontinuity,
             scan_seq=int(scan_seq),
+            source=pose_source(est),
         )
         corners = Corners(
             robot=self._robot,
@@ -176,6 +185,15 @@ class Worker:
             ],
         )
         return pose, corners
+
+
+def pose_source(est: PoseEstimate) -> PoseSource:
+    """What carried the pose: the lidar, lidar and odometry fused, the odometry, or neither."""
+    if est.lidar_rejected or (est.odometry_fused and not est.updated):
+        return "odometry"
+    if not est.updated:
+        return "predicted"
+    return "fused" if est.odometry_fused else "lidar"
 
 
 def _finite(value: float) -> float:

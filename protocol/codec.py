@@ -13,7 +13,7 @@ from typing import Any, Literal, TypeVar
 
 import msgspec
 
-from protocol.messages import AnyMessage, Message, SetPoseRequest
+from protocol.messages import AnyMessage, Message, Odometry, SetPoseRequest
 
 JSON = "application/json"
 MSGPACK = "application/msgpack"
@@ -22,6 +22,8 @@ WIRES: dict[str, str] = {"json": JSON, "msgpack": MSGPACK}
 
 # A decoded payload larger than this is refused unread (a status with device info is ~1 KiB).
 MAX_PAYLOAD_BYTES = 256 * 1024
+# An odometry sample is ~100 bytes (~400 with a ROS-style 6×6 covariance and extra fields).
+MAX_ODOMETRY_BYTES = 16 * 1024
 
 T = TypeVar("T")
 
@@ -77,7 +79,7 @@ class Codec:
         self._msgpack_encoder = msgspec.msgpack.Encoder()
         self._encode = (self._json_encoder if wire == "json" else self._msgpack_encoder).encode
         self._decoders: dict[tuple[str, Any], Any] = {}
-        for wire_type in (AnyMessage, SetPoseRequest):
+        for wire_type in (AnyMessage, SetPoseRequest, Odometry):
             self._decoders[(JSON, wire_type)] = msgspec.json.Decoder(wire_type)
             self._decoders[(MSGPACK, wire_type)] = msgspec.msgpack.Decoder(wire_type)
 
@@ -91,6 +93,17 @@ class Codec:
         if bad is not None:
             raise NonFiniteError(f"{type(message).__name__} has a non-finite number at {bad}")
         return self._encode(message)
+
+    def encode_odometry(self, sample: Odometry) -> bytes:
+        """A wheel-odometry sample on this codec's wire (what a base would publish).
+
+        Raises:
+            NonFiniteError: some float in the sample is NaN or infinite.
+        """
+        bad = non_finite_path(sample)
+        if bad is not None:
+            raise NonFiniteError(f"Odometry has a non-finite number at {bad}")
+        return self._encode(sample)
 
     def encode_json(self, obj: object) -> bytes:
         """Any builtin or Struct as JSON (for replies that must be readable whatever the wire)."""
@@ -111,6 +124,36 @@ class Codec:
             CodecError: unknown encoding, oversized, malformed, wrong types or out of bounds.
         """
         return self._decode(data, encoding, SetPoseRequest)  # type: ignore[no-any-return]
+
+    def decode_odometry(self, data: bytes, encoding: object = "") -> Odometry:
+        """Decode a wheel-odometry sample of a base controller (a plain object, no tag needed).
+
+        JSON or MessagePack by the sample's encoding; with an untyped or unknown encoding,
+        JSON is tried first, then MessagePack.
+
+        Raises:
+            CodecError: oversized, malformed, a missing field, a wrong type or a bad number.
+        """
+        if len(data) > MAX_ODOMETRY_BYTES:
+            raise CodecError(f"payload of {len(data)} bytes exceeds {MAX_ODOMETRY_BYTES}")
+        mime = mime_of(encoding)
+        if mime in (JSON, MSGPACK):
+            return self._decode(data, mime, Odometry)  # type: ignore[no-any-return]
+        try:
+            return self._decode(data, JSON, Odometry)  # type: ignore[no-any-return]
+        except CodecError as as_json:
+            try:
+                return self._decode(data, MSGPACK, Odometry)  # type: ignore[no-any-return]
+            except CodecError as as_msgpack:
+                # Name the error of the wire the bytes look like, or both when they look like none.
+                head = data.lstrip()[:1]
+                if head in (b"{", b"["):
+                    raise as_json from None
+                if head and (0x80 <= head[0] <= 0x9F or head[0] in (0xDC, 0xDD, 0xDE, 0xDF)):
+                    raise as_msgpack from None
+                raise CodecError(
+                    f"neither JSON ({as_json}) nor MessagePack ({as_msgpack})"
+                ) from None
 
     def _decode(self, data: bytes, encoding: object, wire_type: Any) -> Any:
         mime = mime_of(encoding)
@@ -136,6 +179,7 @@ def to_builtins(message: Message) -> dict[str, Any]:
 
 __all__ = [
     "JSON",
+    "MAX_ODOMETRY_BYTES",
     "MAX_PAYLOAD_BYTES",
     "MSGPACK",
     "WIRES",

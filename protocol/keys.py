@@ -50,6 +50,7 @@ class RobotKeys:
     status: str
     alive: str
     set_pose: str
+    base_odom: str = ""  # input: the base's wheel odometry (not under the lidarloc service)
 
     @property
     def all(self) -> str:
@@ -71,7 +72,17 @@ def robot_keys(robot: str) -> RobotKeys:
         status=f"{base}/status",
         alive=f"{base}/alive",
         set_pose=f"{base}/cmd/set_pose",
+        base_odom=base_odom_key(robot),
     )
+
+
+def base_odom_key(robot: str) -> str:
+    """The key a robot's base publishes its wheel odometry on: robots/{robot}/base/odom.
+
+    Raises:
+        InvalidKeyError: `robot` is not a valid robot id.
+    """
+    return f"{PREFIX}/{validate_robot_id(robot)}/base/odom"
 
 
 def robot_of(key: str) -> str | None:
@@ -88,6 +99,7 @@ __all__ = [
     "FLEET_POSE",
     "InvalidKeyError",
     "RobotKeys",
+    "base_odom_key",
     "robot_keys",
     "robot_of",
     "validate_robot_id",

@@ -11,6 +11,7 @@ Units: metres, radians, nanoseconds of the Unix epoch, unless a name says otherw
 
 from __future__ import annotations
 
+import math
 from typing import Annotated, Literal
 
 import msgspec
@@ -25,6 +26,15 @@ Position = Annotated[float, msgspec.Meta(ge=-MAX_POSITION_M, le=MAX_POSITION_M)]
 Angle = Annotated[float, msgspec.Meta(ge=-MAX_THETA_RAD, le=MAX_THETA_RAD)]
 Covariance = Annotated[list[float], msgspec.Meta(min_length=9, max_length=9)]
 State = Literal["starting", "ok", "degraded", "no_device", "stopping"]
+OdometryState = Literal["none", "ok", "stale"]
+PoseSource = Literal["lidar", "fused", "odometry", "predicted"]
+
+# Bounds for wheel odometry in: a base's integrated pose may wander far (it is never reset) and
+# its heading may be unwrapped over many turns, but never this far.
+MAX_ODOMETRY_POSITION_M = 1.0e7
+MAX_ODOMETRY_THETA_RAD = 1.0e6
+MAX_ODOMETRY_SPEED = 100.0  # m/s and rad/s: far beyond any base, well inside float precision
+MAX_STAMP_NS = 2**63 - 1
 
 
 def _zero_covariance() -> list[float]:
@@ -61,6 +71,9 @@ class Pose(Message, frozen=True, kw_only=True, tag="pose"):
             with the previous pose.
         scan_seq: the driver's scan counter (restarts with each device open); a gap between
             consecutive poses' scan_seq means scans were dropped.
+        source: what carried this pose: "lidar" (the scan alone), "fused" (the scan and the
+            wheel odometry), "odometry" (the wheel odometry: the scan was unusable or disagreed
+            with it) or "predicted" (neither: the motion model only).
     """
 
     robot: str
@@ -81,6 +94,7 @@ class Pose(Message, frozen=True, kw_only=True, tag="pose"):
     updated: bool = True
     discontinuity: bool = False
     scan_seq: int = 0
+    source: PoseSource = "lidar"
 
 
 class Corner(msgspec.Struct, frozen=True, kw_only=True):
@@ -139,6 +153,41 @@ class Counters(msgspec.Struct, frozen=True, kw_only=True):
     publish_errors: int = 0
 
 
+class OdometryStatus(msgspec.Struct, frozen=True, kw_only=True):
+    """The wheel odometry input as the daemon sees it (status `odometry`).
+
+    Attributes:
+        state: none (no odometry source configured, or nothing received yet), ok (samples
+            arrive), stale (no usable sample for `[odometry] stale_s`: the lidar carries on alone).
+        key: the key subscribed to, "" when the source is none.
+        received: samples received (decoded or not).
+        accepted: samples kept for fusion.
+        dropped: samples dropped, all reasons together ...
+        dropped_by_reason: ... and by reason: malformed (not a valid odometry message),
+            non_finite, out_of_order, duplicate, absurd (a jump no robot makes).
+        fused: scans whose pose the odometry entered.
+        lidar_rejected: scans whose lidar solution disagreed with the odometry, which then
+            carried the pose.
+        age_s: seconds since the newest accepted sample arrived; −1 when none ever did.
+        latency_s: arrival time minus stamp of the newest accepted sample (transport delay plus
+            the base's clock offset: a large value means the clocks disagree and the samples
+            cannot be aligned with the scans).
+        restarts: the base's clock jumped back (the track was restarted).
+    """
+
+    state: OdometryState = "none"
+    key: str = ""
+    received: int = 0
+    accepted: int = 0
+    dropped: int = 0
+    dropped_by_reason: dict[str, int] = msgspec.field(default_factory=dict)
+    fused: int = 0
+    lidar_rejected: int = 0
+    age_s: float = -1.0
+    latency_s: float = 0.0
+    restarts: int = 0
+
+
 class Status(Message, frozen=True, kw_only=True, tag="status"):
     """The daemon's health, published at 1 Hz and answered on query.
 
@@ -159,6 +208,7 @@ class Status(Message, frozen=True, kw_only=True, tag="status"):
         pipeline_ms_median: the daemon's own latency per scan, from the driver handing the
             scan over to its pose being sent (median over the recent window).
         pipeline_ms_p99: its 99th percentile.
+        odometry: the wheel odometry input.
     """
 
     robot: str
@@ -175,6 +225,7 @@ class Status(Message, frozen=True, kw_only=True, tag="status"):
     device_info: dict[str, str] = msgspec.field(default_factory=dict)
     pipeline_ms_median: float = 0.0
     pipeline_ms_p99: float = 0.0
+    odometry: OdometryStatus = msgspec.field(default_factory=OdometryStatus)
 
 
 class SetPoseRequest(Message, frozen=True, kw_only=True, tag="set_pose"):
@@ -206,6 +257,54 @@ class ErrorReply(Message, frozen=True, kw_only=True, tag="error"):
     robot: str = ""
 
 
+class Odometry(msgspec.Struct, frozen=True, kw_only=True, omit_defaults=True):
+    """Wheel odometry **in** (`robots/{robot}/base/odom`): the base's own integrated pose.
+
+    Written by the base controller, not by lidarloc, so it is a plain object with no `kind` tag:
+    `{"stamp_ns": 1700000000000000000, "x": 1.0, "y": 2.0, "theta": 0.5}` is a sample. Unknown
+    fields (`kind`, `schema`, `frame`, ...) are ignored. Every number must be finite and within
+    bounds; a wrong type, a missing field or a bad number refuses the whole sample.
+
+    Attributes:
+        stamp_ns: when the base measured this pose, Unix epoch ns (the clock the scans use).
+        x: base x in the base's own odom frame, m.
+        y: base y, m.
+        theta: base heading, rad (wrapped or not: only increments between samples are used).
+        vx: forward velocity, m/s (optional, informative).
+        wz: yaw rate, rad/s (optional, informative).
+        covariance: optional 3×3 (x, y, θ) or 6×6 (x, y, z, roll, pitch, yaw, as ROS) row-major.
+    """
+
+    stamp_ns: Annotated[int, msgspec.Meta(ge=0, le=MAX_STAMP_NS)]
+    x: float
+    y: float
+    theta: float
+    vx: float | None = None
+    wz: float | None = None
+    covariance: list[float] | None = None
+
+    def __post_init__(self) -> None:
+        for name, value, bound in (
+            ("x", self.x, MAX_ODOMETRY_POSITION_M),
+            ("y", self.y, MAX_ODOMETRY_POSITION_M),
+            ("theta", self.theta, MAX_ODOMETRY_THETA_RAD),
+            ("vx", self.vx, MAX_ODOMETRY_SPEED),
+            ("wz", self.wz, MAX_ODOMETRY_SPEED),
+        ):
+            if value is None:
+                continue
+            if not math.isfinite(value):
+                raise ValueError(f"{name} is not a finite number")
+            if abs(value) > bound:
+                raise ValueError(f"{name} = {value:g} is beyond ±{bound:g}")
+        cov = self.covariance
+        if cov is not None:
+            if len(cov) not in (9, 36):
+                raise ValueError(f"covariance has {len(cov)} numbers; expected 9 or 36")
+            if not all(math.isfinite(v) for v in cov):
+                raise ValueError("covariance holds a non-finite number")
+
+
 AnyMessage = Pose | Corners | Status | SetPoseRequest | SetPoseReply | ErrorReply
 MESSAGE_TYPES: tuple[type[Message], ...] = (
     Pose,
@@ -217,6 +316,8 @@ MESSAGE_TYPES: tuple[type[Message], ...] = (
 )
 
 __all__ = [
+    "MAX_ODOMETRY_POSITION_M",
+    "MAX_ODOMETRY_THETA_RAD",
     "MAX_POSITION_M",
     "MAX_THETA_RAD",
     "MESSAGE_TYPES",
@@ -227,7 +328,11 @@ __all__ = [
     "Counters",
     "ErrorReply",
     "Message",
+    "Odometry",
+    "OdometryState",
+    "OdometryStatus",
     "Pose",
+    "PoseSource",
     "SetPoseReply",
     "SetPoseRequest",
     "State",

@@ -11,6 +11,11 @@ driver, and a Zenoh subscriber on loopback, then prints:
   * drops (scans replaced in the latest-only slot) and the pose error against the simulator's
     truth: the relative motion between the first and the last pose of the window.
 
+`--odometry on` runs each case with the simulated base publishing its wheel odometry at 50 Hz
+(from the fake's process, over Zenoh, as `lidarloc sim --odometry` does) and the daemon fusing
+it (`[odometry] source = "zenoh"`); `--odometry both` runs each case without and then with it,
+so that latency and CPU can be compared in one run.
+
 The fake is instrumented, not changed: it records when each revolution's final chunk is written
 (stamped just before the write, so a latency is never negative). The first chunk of each
 revolution is split so that its first node (the start flag that closes the previous revolution)
@@ -32,6 +37,7 @@ import sys
 import tempfile
 import threading
 import time
+from collections import deque
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -47,6 +53,8 @@ CASES = {
 @dataclass
 class Result:
     case: str
+    odometry: bool
+    fused: int
     poses: int
     latency_ms: list[float]
     cpu_share: float
@@ -70,10 +78,18 @@ def main(argv: list[str]) -> int:
     parser.add_argument("--warmup", type=float, default=4.0, help="seconds before measuring")
     parser.add_argument("--case", choices=sorted(CASES), action="append", help="default: all")
     parser.add_argument("--json", action="store_true", help="print one JSON object per case")
+    parser.add_argument(
+        "--odometry",
+        choices=("off", "on", "both"),
+        default="off",
+        help="with the simulated base's wheel odometry fused (both: without, then with)",
+    )
     args = parser.parse_args(argv)
+    flags = {"off": [False], "on": [True], "both": [False, True]}[args.odometry]
     for case in args.case or list(CASES):
-        result = run_case(case, args.seconds, args.warmup)
-        print_result(result, as_json=args.json)
+        for odometry in flags:
+            result = run_case(case, args.seconds, args.warmup, odometry=odometry)
+            print_result(result, as_json=args.json)
     return 0
 
 
@@ -88,7 +104,9 @@ def instrumented_fake(model: str, rate_hz: float, beams: int) -> Any:
         def __init__(self, *a: Any, **kw: Any) -> None:
             super().__init__(*a, **kw)
             self.last_byte_ns: dict[int, int] = {}
-            self._marks: dict[int, tuple[bytes, int]] = {}
+            # Each revolution's final chunk, in sending order. Matched by content, not identity:
+            # the device may join the chunks due at one instant into one write.
+            self._marks: deque[tuple[bytes, int]] = deque()
 
         def render(self, scan: Any) -> list[tuple[float, bytes]]:
             chunks = list(super().render(scan))
@@ -98,9 +116,7 @@ def instrumented_fake(model: str, rate_hz: float, beams: int) -> Any:
                 chunks[0:1] = [(first_due, data[:5]), (due, data[5:])]  # the start node alone
             if chunks:
                 due, data = chunks[-1]
-                data = bytes(bytearray(data))  # a distinct object to recognise when sent
-                chunks[-1] = (due, data)
-                self._marks[id(data)] = (data, int(scan.index))
+                self._marks.append((bytes(data), int(scan.index)))
             return chunks
 
         def send(self, data: bytes, *, lossless: bool = False) -> None:
@@ -109,9 +125,13 @@ def instrumented_fake(model: str, rate_hz: float, beams: int) -> Any:
             # the pose-to-revolution matching below pick the wrong revolution
             sent_ns = time.time_ns()
             super().send(data, lossless=lossless)
-            mark = self._marks.pop(id(data), None)
-            if mark is not None:
-                self.last_byte_ns[mark[1]] = sent_ns
+            # Marks in order, each after the previous one: two revolutions may end in the same
+            # bytes (beams without returns carry only their angle), and must not both match.
+            at = 0
+            while self._marks and (found := data.find(self._marks[0][0], at)) >= 0:
+                mark, index = self._marks.popleft()
+                self.last_byte_ns[index] = sent_ns
+                at = found + len(mark)
 
     return Instrumented(bench_simulator(model, rate_hz, beams), history=16)
 
@@ -127,18 +147,38 @@ def bench_simulator(model: str, rate_hz: float, beams: int) -> Any:
     return Simulator(default_warehouse(0), default_trajectory(), sensor, seed=0)
 
 
-def _serve_fake(model: str, rate_hz: float, beams: int, conn: Any) -> None:
-    """Child process: serve the instrumented fake; send its path, then last-byte times."""
+def _serve_fake(
+    model: str, rate_hz: float, beams: int, conn: Any, odometry: tuple[str, str] | None = None
+) -> None:
+    """Child process: serve the instrumented fake; send its path, then last-byte times. With
+    `odometry` = (endpoint, key), also publish the simulated base's wheel odometry there."""
     fake = instrumented_fake(model, rate_hz, beams)
     fake.start()
     conn.send(fake.path)
     sent = 0
+    session: Any = None
+    stop_odometry = None
+    if odometry is not None:
+        import zenoh
+
+        from daemon.sim_odometry import start_sim_odometry
+        from daemon.zenoh_session import loopback_defaults
+
+        endpoint, key = odometry
+        cfg = loopback_defaults("peer", connect=[endpoint])
+        cfg["connect"] |= {"timeout_ms": -1, "exit_on_failure": False}  # the daemon comes later
+        session = zenoh.open(zenoh.Config.from_json5(json.dumps(cfg)))
+        stop_odometry = start_sim_odometry(session, fake, key)
     try:
         while not conn.poll(0.2):
             items = sorted(fake.last_byte_ns.items())
             conn.send(items[sent:])
             sent = len(items)
     finally:
+        if stop_odometry is not None:
+            stop_odometry()
+        if session is not None:
+            session.close()
         fake.stop()
         conn.send(sorted(fake.last_byte_ns.items())[sent:])
         conn.close()
@@ -148,13 +188,15 @@ class FakeProcess:
     """The fake device in its own process, so that neither the daemon nor this process's
     subscriber shares an interpreter lock with it (its rendering would delay both)."""
 
-    def __init__(self, model: str, rate_hz: float, beams: int) -> None:
+    def __init__(
+        self, model: str, rate_hz: float, beams: int, odometry: tuple[str, str] | None = None
+    ) -> None:
         import multiprocessing
 
         ctx = multiprocessing.get_context("spawn")
         self._conn, child = ctx.Pipe()
         self._proc = ctx.Process(
-            target=_serve_fake, args=(model, rate_hz, beams, child), daemon=True
+            target=_serve_fake, args=(model, rate_hz, beams, child, odometry), daemon=True
         )
         self._proc.start()
         if not self._conn.poll(30.0):
@@ -181,7 +223,7 @@ class FakeProcess:
         self._proc.join(1.0)
 
 
-def run_case(case: str, seconds: float, warmup: float) -> Result:
+def run_case(case: str, seconds: float, warmup: float, *, odometry: bool = False) -> Result:
     import zenoh
 
     from daemon.zenoh_session import loopback_defaults
@@ -191,14 +233,15 @@ def run_case(case: str, seconds: float, warmup: float) -> Result:
     model, rate_hz, beams = CASES[case]
     keys = robot_keys("bench")
     codec = Codec()
-    fake = FakeProcess(model, rate_hz, beams)
     port = free_port()
     endpoint = f"tcp/127.0.0.1:{port}"
+    fake = FakeProcess(model, rate_hz, beams, (endpoint, keys.base_odom) if odometry else None)
     with tempfile.TemporaryDirectory(prefix="lidarloc-bench-") as tmp:
         config = Path(tmp, "bench.toml")
         config.write_text(
             f'[robot]\nid = "bench"\n[lidar]\nmodel = "{model}"\nport = "{fake.path}"\nbaud = 0\n'
             f'[zenoh]\nlisten = ["{endpoint}"]\n[log]\nlevel = "warning"\nformat = "json"\n'
+            f'[odometry]\nsource = "{"zenoh" if odometry else "none"}"\n'
         )
         log = Path(tmp, "daemon.log").open("wb")  # noqa: SIM115 (closed in the finally below)
         proc = subprocess.Popen(
@@ -303,15 +346,18 @@ def run_case(case: str, seconds: float, warmup: float) -> Result:
         heading_deg = math.degrees(
             abs(math.remainder(rel_truth.theta_rad - rel_est.theta_rad, math.tau))
         )
-    dropped = scans = 0
+    dropped = scans = fused = 0
     est_ms = est_p99_ms = pipe_ms = pipe_p99_ms = math.nan
     if status0 is not None and status1 is not None:
         dropped = status1.counters.dropped - status0.counters.dropped
         scans = status1.counters.scans - status0.counters.scans
+        fused = status1.odometry.fused - status0.odometry.fused
         est_ms, est_p99_ms = status1.estimator_ms_median, status1.estimator_ms_p99
         pipe_ms, pipe_p99_ms = status1.pipeline_ms_median, status1.pipeline_ms_p99
     return Result(
         case,
+        odometry,
+        fused,
         len(window),
         latencies_ms,
         (cpu1 - cpu0) / (wall1 - wall0),
@@ -344,6 +390,8 @@ def _minus(a_ms: float, b_ms: float) -> float | None:
 def print_result(r: Result, *, as_json: bool) -> None:
     figures = {
         "case": r.case,
+        "odometry": r.odometry,
+        "fused": r.fused,
         "poses": r.poses,
         "latency_ms": {
             "n": len(r.latency_ms),
@@ -378,7 +426,8 @@ def print_result(r: Result, *, as_json: bool) -> None:
         return
     lat = figures["latency_ms"]
     assert isinstance(lat, dict)
-    print(f"== {r.case}: {r.poses} poses")
+    with_odometry = f", wheel odometry fused in {r.fused} scans" if r.odometry else ""
+    print(f"== {r.case}{' + odometry' if r.odometry else ''}: {r.poses} poses{with_odometry}")
     print(
         f"  latency last byte → pose at subscriber: median {lat['median']} ms, "
         f"p99 {lat['p99']} ms, max {lat['max']} ms (n={lat['n']})"

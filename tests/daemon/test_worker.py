@@ -18,6 +18,7 @@ from _support import poll
 from daemon.frames import MountTransform
 from daemon.slot import LatestSlot
 from daemon.worker import Worker
+from estimator.odometry import OdometryTrack
 from estimator.scan import Scan
 from estimator.types import Pose2, PoseEstimate
 from protocol import Codec, Corners, Pose
@@ -36,7 +37,7 @@ class ScriptedEstimator:
         self.published: list[tuple[Pose, Corners]] = []  # the worker's output, when watched
         self.finished_after: list[int] = []  # poses already published at each finish()
 
-    def update(self, scan: Scan) -> PoseEstimate:
+    def update(self, scan: Scan, odometry: OdometryTrack | None = None) -> PoseEstimate:
         if scan.seq in self.raise_at:
             raise RuntimeError("boom")
         if not self._fresh:

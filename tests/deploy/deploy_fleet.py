@@ -13,6 +13,7 @@ SET_POSE = f"robots/{ROBOT}/lidarloc/cmd/set_pose"
 POSE = f"robots/{ROBOT}/lidarloc/pose"
 STATUS = f"robots/{ROBOT}/lidarloc/status"
 ALIVE = f"robots/{ROBOT}/lidarloc/alive"
+BASE_ODOM = f"robots/{ROBOT}/base/odom"  # input: the robot's wheel odometry from its base
 REQUEST = b'{"x": 1.0, "y": 2.0, "theta": 0.5}'
 
 

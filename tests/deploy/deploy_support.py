@@ -94,7 +94,14 @@ def make_pki(folder: Path) -> Pki:
     fleet_ca = _make_ca(folder, "fleet-ca")
     leaves = {
         cn: _make_leaf(folder, fleet_ca, cn, server=cn == "fleet-router")
-        for cn in ("fleet-router", "fleet-manager", "fleet-monitor", "z250-01")
+        for cn in (
+            "fleet-router",
+            "fleet-manager",
+            "fleet-monitor",
+            "z250-01",
+            "z250-01-base",  # the robot's base controller: publishes its wheel odometry
+            "z250-02-base",  # another robot's base: a fleet member, but not this robot's
+        )
     }
     stranger_ca = _make_ca(folder, "stranger-ca")
     # Same CN as the manager, but not signed by the fleet CA: a name alone must not be enough.

@@ -17,6 +17,7 @@ import pytest
 import zenoh
 from deploy_fleet import (
     ALIVE,
+    BASE_ODOM,
     POSE,
     REQUEST,
     ROBOT,
@@ -36,12 +37,14 @@ class Robot:
 
     session: zenoh.Session
     set_pose_calls: list[bytes] = field(default_factory=list)
+    odometry: list[bytes] = field(default_factory=list)
     _lock: threading.Lock = field(default_factory=threading.Lock)
     _keep: list[object] = field(default_factory=list)
 
     def __post_init__(self) -> None:
         s = self.session
         self._keep += [
+            s.declare_subscriber(BASE_ODOM, self._on_odometry),
             s.declare_queryable(SET_POSE, self._on_set_pose),
             s.declare_queryable(POSE, self._answer(POSE, b'{"kind":"pose"}')),
             s.declare_queryable(STATUS, self._answer(STATUS, b'{"kind":"status"}')),
@@ -54,6 +57,14 @@ class Robot:
             with self._lock:
                 self.set_pose_calls.append(query.payload.to_bytes() if query.payload else b"")
             query.reply(SET_POSE, b'{"ok":true}')
+
+    def _on_odometry(self, sample: zenoh.Sample) -> None:
+        with self._lock:
+            self.odometry.append(sample.payload.to_bytes())
+
+    def received_odometry(self) -> list[bytes]:
+        with self._lock:
+            return list(self.odometry)
 
     def _answer(self, key: str, payload: bytes) -> Callable[[zenoh.Query], None]:
         def on_query(query: zenoh.Query) -> None:
@@ -161,6 +172,67 @@ def test_robot_cannot_publish_as_another_robot(fleet: Fleet) -> None:
     publish_until(both, lambda: len(got) >= 3)
     assert set(got) == {POSE}
     sub.undeclare()
+
+
+ODOMETRY = b'{"stamp_ns": 1, "x": 0.0, "y": 0.0, "theta": 0.0}'
+
+
+def test_the_robots_own_base_may_publish_odometry(fleet: Fleet, pki: Pki) -> None:
+    """The base controller (CN z250-01-base) reaches the robot's odometry subscriber."""
+    base = zenoh.open(client_config(fleet.port, pki.ca, pki.leaves["z250-01-base"]))
+    try:
+        publisher = base.declare_publisher(BASE_ODOM)
+        publish_until(
+            lambda: publisher.put(ODOMETRY), lambda: bool(fleet.robot.received_odometry())
+        )
+        assert set(fleet.robot.received_odometry()) == {ODOMETRY}
+    finally:
+        base.close()
+
+
+@pytest.mark.parametrize("who", ["z250-02-base", "fleet-monitor", "fleet-manager"])
+def test_a_foreign_sessions_odometry_is_refused(fleet: Fleet, pki: Pki, who: str) -> None:
+    """Odometry moves the pose: another robot's base, a monitor or the fleet manager publishing
+    on robots/z250-01/base/odom never reaches the robot, while its own base's samples do."""
+    opened = [
+        zenoh.open(client_config(fleet.port, pki.ca, pki.leaves["z250-01-base"])),
+        zenoh.open(client_config(fleet.port, pki.ca, pki.leaves[who])),
+    ]
+    try:
+        genuine = opened[0].declare_publisher(BASE_ODOM)
+        foreign = opened[1].declare_publisher(BASE_ODOM)
+        spoof = (
+            b'{"stamp_ns": 2, "x": 50.0, "y": 0.0, "theta": 0.0, "from": "' + who.encode() + b'"}'
+        )
+
+        def both() -> None:
+            foreign.put(spoof)  # first, so that it would arrive before the genuine one
+            genuine.put(ODOMETRY)
+
+        publish_until(both, lambda: len(fleet.robot.received_odometry()) >= 5)
+        assert set(fleet.robot.received_odometry()) == {ODOMETRY}
+    finally:
+        _close_all(opened)
+
+
+def test_a_base_cannot_publish_as_lidarloc(fleet: Fleet, pki: Pki) -> None:
+    """The base's certificate grants its odometry key only: its pose under lidarloc/** is
+    dropped by the router, the robot's own pose passes."""
+    base = zenoh.open(client_config(fleet.port, pki.ca, pki.leaves["z250-01-base"]))
+    got: list[bytes] = []
+    sub = fleet.monitor.declare_subscriber(POSE, lambda s: got.append(s.payload.to_bytes()))
+    try:
+        spoof = base.declare_publisher(POSE)
+
+        def both() -> None:
+            spoof.put(b'{"kind":"pose","spoof":true}')
+            fleet.robot.pose.put(b'{"kind":"pose"}')
+
+        publish_until(both, lambda: len(got) >= 3)
+        assert set(got) == {b'{"kind":"pose"}'}
+    finally:
+        sub.undeclare()
+        base.close()
 
 
 @pytest.mark.parametrize("who", ["stranger", "no certificate"])

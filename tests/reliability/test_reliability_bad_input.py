@@ -34,8 +34,30 @@ from protocol.messages import MAX_POSITION_M, MAX_THETA_RAD
 SECTIONS = {
     "robot": ["id"],
     "lidar": ["model", "port", "baud", "mount"],
-    "sim": ["model", "rate_hz", "beams", "seed", "people", "link"],
-    "estimator": ["mode"],
+    "sim": [
+        "model",
+        "rate_hz",
+        "beams",
+        "seed",
+        "people",
+        "link",
+        "scenario",
+        "odometry",
+        "odometry_rate_hz",
+    ],
+    "estimator": ["mode", "max_speed_mps", "max_yaw_rate_rps"],
+    "odometry": [
+        "source",
+        "key",
+        "stale_s",
+        "max_clock_offset_s",
+        "sigma_m_per_m",
+        "sigma_rad_per_rad",
+        "sigma_rad_per_m",
+        "sigma_m_per_rad",
+        "floor_m",
+        "floor_rad",
+    ],
     "zenoh": ["mode", "listen", "connect", "config_file", "encoding"],
     "log": ["level", "format"],
     "daemon": [
@@ -53,7 +75,21 @@ scalars = st.one_of(
     st.integers(min_value=-(2**63), max_value=2**63 - 1),
     st.floats(allow_nan=True, allow_infinity=True),
     st.text(max_size=20),
-    st.sampled_from(["sim", "rplidar", "peer", "client", "json", "robust", "paper", "info"]),
+    st.sampled_from(
+        [
+            "sim",
+            "rplidar",
+            "peer",
+            "client",
+            "json",
+            "robust",
+            "paper",
+            "info",
+            "zenoh",
+            "none",
+            "auto",
+        ]
+    ),
 )
 values = st.recursive(
     scalars,
