@@ -211,10 +211,11 @@ class OdometryTrack:
             return None
         k = np.clip(np.searchsorted(t, q, side="right") - 1, 0, t.shape[0] - 2)
         span = (t[k + 1] - t[k]).astype(np.float64)
-        if np.any(span > lim.max_gap_s * 1e9):
+        u = (q - t[k]).astype(np.float64) / span
+        # Inside a long gap nothing is known; at a sample's own stamp everything is.
+        if np.any((span > lim.max_gap_s * 1e9) & (u != 0.0) & (u != 1.0)):
             return None
-        u = ((q - t[k]).astype(np.float64) / span)[:, None]
-        return np.asarray(xyt[k] + u * (xyt[k + 1] - xyt[k]))
+        return np.asarray(xyt[k] + u[:, None] * (xyt[k + 1] - xyt[k]))
 
     def laser_between(self, t0_ns: int, t1_ns: int) -> Pose2 | None:
         """The laser's motion from t₀ to t₁, in its frame at t₀, or None if not covered."""

@@ -62,8 +62,11 @@ class RobustParams:
             seen direction still carries real information.
         lost_sigma_m: the standard deviation of a predicted-only pose (translation) ...
         lost_sigma_rad: ... and rotation.
-        odometry_gate_chi2: the lidar is rejected for a scan where its answer and the wheel
-            odometry's differ by more than this χ² (3 degrees of freedom: 99.9 %) ...
+        odometry_gate_chi2: where the lidar's answer and the wheel odometry's differ by more
+            than this χ² (3 degrees of freedom: 99.9 %) ...
+        alternative_support: ... a registration from the odometry's pose that agrees with it
+            and is supported at least this share as well wins; else a scan that matched well
+            keeps its own answer, and one that did not is rejected.
         max_speed_mps: the robot's physical speed limit: no estimate moves faster ...
         max_yaw_rate_rps: ... or turns faster (an AMR: about 2 m/s and 3 rad/s; margin above) ...
         weak_ratio: below this eigenvalue ratio a direction is weakly seen ...
@@ -109,6 +112,7 @@ class RobustParams:
     lost_sigma_m: float = 1.0
     lost_sigma_rad: float = 0.5
     odometry_gate_chi2: float = 16.3
+    alternative_support: float = 0.9
     max_speed_mps: float = 3.0
     max_yaw_rate_rps: float = 4.0
     max_accel_mps2: float = 3.0

@@ -8,6 +8,7 @@ terms, then read an honest covariance off the information matrix.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from dataclasses import dataclass
@@ -55,6 +56,9 @@ class Prediction:
 
     Attributes:
         pose: the predicted laser pose in odom.
+        start: where the registration starts: the last pose moved by `motion` (the odometry's
+            increment since the keyframe carries every scan's error since then; its last step
+            only one).
         motion: the predicted motion since the last scan, in the last laser frame.
         x_kf: the predicted pose in the keyframe's frame (None before the first keyframe).
         info: (3, 3) information of `x_kf` as a term of the registration.
@@ -64,6 +68,7 @@ class Prediction:
     """
 
     pose: Pose2
+    start: Pose2
     motion: Pose2
     x_kf: FloatArray | None
     info: FloatArray
@@ -156,9 +161,10 @@ class RobustEstimator:
             return self._accept(scan, pred, pred.pose, np.zeros((3, 3)), feats, None, 0.0, t0)
         x_pred = pred.x_kf
         # Match corners with the keyframe's, keeping the rigidly consistent set.
-        pairs = self._match_corners(feats, kf, x_pred)
+        x_start = _vec(kf.pose.between(pred.start))
+        pairs = self._match_corners(feats, kf, x_start)
         # Starts: the prediction turned by the walls' vote; the prediction; still; the corners.
-        starts = self._starts(feats, kf, x_pred, pred.motion, pairs)
+        starts = self._starts(feats, kf, x_start, pred.motion, pairs)
         # Refine on the points against the keyframe's lines; the best-supported start wins.
         reg = self._register(feats.xy, kf, starts, pred, pairs)
         redeskewed = False
@@ -178,9 +184,15 @@ class RobustEstimator:
             return self._coast(scan, pred, t0, keyframe_made=True)
         # What the scan saw: the solve, with directions it cannot see from the prediction alone.
         x, cov_rel, degenerate = self._constrained(reg, pred)
-        rejected = self._implausible(x, kf, scan.stamp_ns) or (
-            pred.odometry and self._disagrees(reg, x, pred)
-        )
+        rejected = self._implausible(x, kf, scan.stamp_ns)
+        if not rejected and pred.odometry and self._disagrees(reg, x, pred):
+            # The lidar and the wheels disagree: settle it (see `_settle`).
+            settled = self._settle(feats.xy, kf, reg, pred, pairs)
+            if settled is None:
+                rejected = True
+            else:
+                reg = settled
+                x, cov_rel, degenerate = self._constrained(reg, pred)
         if rejected:
             # The odometry (or, alone, the prediction) carries the pose for this scan.
             x, cov_rel = x_pred, pred.cov
@@ -227,19 +239,20 @@ class RobustEstimator:
             step = odometry.laser_between(last_stamp_ns, stamp_ns)
             if kf is not None and x_odo is not None and step is not None:
                 cov = odometry.covariance(x_odo)
+                start = self._pose.compose(step)
                 return Prediction(
-                    kf.pose.compose(x_odo), step, _vec(x_odo), _inverse3(cov), cov, True
+                    kf.pose.compose(x_odo), start, step, _vec(x_odo), _inverse3(cov), cov, True
                 )
             if step is not None:
                 pose = self._pose.compose(step)
                 cov = self._rel_cov + odometry.covariance(step)
                 x_kf = _vec(kf.pose.between(pose)) if kf is not None else None
-                return Prediction(pose, step, x_kf, _inverse3(cov), cov, True)
+                return Prediction(pose, pose, step, x_kf, _inverse3(cov), cov, True)
         motion = self._motion.predict(stamp_ns)
         pose = self._pose.compose(motion)
         x_kf = _vec(kf.pose.between(pose)) if kf is not None else None
         return Prediction(
-            pose, motion, x_kf, self._prior_info, self._rel_cov + self._prior_cov, False
+            pose, pose, motion, x_kf, self._prior_info, self._rel_cov + self._prior_cov, False
         )
 
     def _constrained(
@@ -317,6 +330,41 @@ class RobustEstimator:
         d = seen @ d
         chi2 = float(d @ np.linalg.pinv(seen @ s @ seen.T, hermitian=True) @ d)
         return chi2 > prm.odometry_gate_chi2
+
+    def _settle(
+        self,
+        xy: FloatArray,
+        kf: Keyframe,
+        reg: Registration,
+        pred: Prediction,
+        pairs: CornerPairs,
+    ) -> Registration | None:
+        """The registration to keep where the lidar's answer and the wheels' disagree, or None
+        to let the odometry carry the pose.
+
+        An aliased scene (rack uprights at a fixed pitch) or a wrong minimum has another answer
+        that fits the scan about as well: registered from the odometry's pose, if that one
+        agrees with the wheels and is supported nearly as well, it is the one. Where the scan
+        matched the keyframe well and nothing near the odometry fits as well, the wheels slipped
+        (or the robot was pushed) and the lidar is kept. Where it matched poorly (a person
+        filling the view, a scene changed), neither answer is known: the odometry carries.
+        """
+        prm = self.params
+        assert pred.x_kf is not None
+        alt = self._register(xy, kf, [pred.x_kf], pred, pairs, prm.icp_iterations)
+        if (
+            alt.matched >= prm.min_points
+            and alt.support >= prm.alternative_support * reg.support
+            and not self._disagrees(alt, alt.x, pred)
+        ):
+            return alt
+        if reg.matched >= prm.keyframe_min_overlap * reg.queried:
+            # The wheels are wrong here: the lidar's own answer, without their pull.
+            alone = dataclasses.replace(
+                pred, info=self._prior_info, cov=self._prior_cov, odometry=False
+            )
+            return self._register(xy, kf, [reg.x], alone, pairs, 2)
+        return None
 
     def _implausible(self, x: FloatArray, kf: Keyframe, stamp_ns: int) -> bool:
         """Whether the pose `x` (keyframe frame) means a motion since the last scan faster

@@ -63,28 +63,54 @@ def test_fused_beats_lidar_alone_over_one_second() -> None:
     assert figures["fused"][1] < min(figures["lidar"][1], figures["wheels"][1])
 
 
-def _room_scan(pose: Pose2, stamp_ns: int):  # type: ignore[no-untyped-def]
-    from synthetic_scenes import make_scan, room
+def _scan_of(walls, pose: Pose2, stamp_ns: int):  # type: ignore[no-untyped-def]
+    from synthetic_scenes import make_scan
 
-    return make_scan(room(), pose, n_beams=360, fov_rad=2 * math.pi, stamp_ns=stamp_ns)
+    return make_scan(walls, pose, n_beams=360, fov_rad=2 * math.pi, stamp_ns=stamp_ns)
 
 
-def test_a_lidar_that_disagrees_with_the_wheels_is_rejected() -> None:
-    """The wheels say the robot stands still; the scan says it jumped 0.4 m (a kidnap, or a
-    wrong minimum): beyond both uncertainties, so the lidar is rejected for that scan and the
-    odometry carries the pose."""
-    est = RobustEstimator()
+def _still_wheels(n: int, period_ns: int) -> OdometryTrack:
     track = OdometryTrack()
-    period_ns = 100_000_000
-    for i in range(12):
+    for i in range(2 * n + 2):
         track.add(i * period_ns // 2, Pose2())
+    return track
+
+
+def test_a_view_the_keyframe_does_not_explain_is_rejected_when_the_wheels_disagree() -> None:
+    """The wheels say the robot stands still; then the scan shows something the keyframe does
+    not explain (a crowd, a pallet put down in front of the sensor): the lidar's answer
+    disagrees with the wheels and matched poorly, so it is rejected for that scan and the
+    odometry carries the pose."""
+    from synthetic_scenes import polygon, room
+
+    est = RobustEstimator()
+    period_ns = 100_000_000
+    track = _still_wheels(5, period_ns)
     for i in range(4):
-        e = est.update(_room_scan(Pose2(), i * period_ns), track)
+        e = est.update(_scan_of(room(), Pose2(), i * period_ns), track)
         assert not e.lidar_rejected and e.odometry_fused == (i > 0)  # the first: no motion yet
-    e = est.update(_room_scan(Pose2(0.4, 0.0, 0.0), 4 * period_ns), track)
+    blocked = [*room(), *polygon((0.6, -0.5), (0.9, -0.5), (0.9, 0.5), (0.6, 0.5))]
+    blocked += polygon((-0.9, -0.5), (-0.6, -0.5), (-0.6, 0.5), (-0.9, 0.5))
+    e = est.update(_scan_of(blocked, Pose2(0.0, 0.0, 0.3), 4 * period_ns), track)
     assert e.lidar_rejected and e.odometry_fused
-    assert math.hypot(e.pose.x_m, e.pose.y_m) < 0.01
+    assert math.hypot(e.pose.x_m, e.pose.y_m) < 0.01 and abs(e.pose.theta_rad) < 0.01
     assert np.all(np.isfinite(e.covariance))
+
+
+def test_wheels_that_slip_do_not_override_a_clear_view() -> None:
+    """The wheels say still, but the room plainly moved 0.15 m (the robot was pushed, or its
+    wheels slipped): the scan matches the keyframe well and nothing near the wheels' answer
+    fits as well, so the lidar's answer is kept."""
+    from synthetic_scenes import room
+
+    est = RobustEstimator()
+    period_ns = 100_000_000
+    track = _still_wheels(5, period_ns)
+    for i in range(4):
+        est.update(_scan_of(room(), Pose2(), i * period_ns), track)
+    e = est.update(_scan_of(room(), Pose2(0.15, 0.0, 0.0), 4 * period_ns), track)
+    assert not e.lidar_rejected and e.updated
+    assert e.pose.x_m == pytest.approx(0.15, abs=0.01)
 
 
 def test_odometry_that_cannot_be_fused_is_counted_and_dropped() -> None:
