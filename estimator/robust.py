@@ -624,13 +624,20 @@ class RobustEstimator:
 
 
 def _usable(feats: Features, min_points: int) -> bool:
-    """Whether a scan's geometry can fix a pose: two lines (a corridor at least), or one line
-    and enough other structure. A single wall alone cannot, nor can a cloud without lines."""
+    """Whether a scan's geometry can fix a pose: two lines (a corridor at least), or enough
+    structure off its lines (rack uprights, pillars, shelving: points that each constrain the
+    pose where they have neighbours). A single wall alone cannot."""
     n_lines = len(feats.lines)
     if n_lines >= 2:
         return True
-    on_lines = int((feats.lines.stop - feats.lines.start).sum()) if n_lines else 0
-    return n_lines == 1 and feats.xy.shape[0] - on_lines >= min_points
+    off = np.ones(feats.xy.shape[0], dtype=bool)
+    for start, stop in zip(feats.lines.start.tolist(), feats.lines.stop.tolist(), strict=True):
+        off[start:stop] = False
+    if int(off.sum()) < min_points:
+        return False
+    # Structure, not one blob: the points off the lines spread in both directions.
+    spread = np.linalg.eigvalsh(np.cov(feats.xy[off].T))
+    return bool(spread[0] >= MIN_SPREAD_M**2)
 
 
 def _mean_velocity(motion: FloatArray, tau: FloatArray) -> tuple[float, float, float]:
@@ -688,6 +695,8 @@ def _inverse3(m: FloatArray) -> FloatArray:
     return np.asarray(np.linalg.inv(0.5 * (m + m.T)))
 
 
+# Points off the lines must spread at least this much (σ of their smaller axis) to fix a pose.
+MIN_SPREAD_M = 0.1
 # The odometry scale is learnt over about this many scans' worth (1 / the rate).
 ODOMETRY_SCALE_RATE = 0.05
 _SCALE = np.array([1.0, 1.0, LEVER_M])  # (x, y, θ) → the lever-scaled coordinates
