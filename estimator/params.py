@@ -60,6 +60,11 @@ class RobustParams:
             corridor's axis): its motion comes from the prediction alone, and the registration
             does not feed the velocity along it. Stricter than `degenerate_ratio`: a weakly
             seen direction still carries real information.
+        model_sigma_m: a registration's error the information matrix cannot see (shared by all
+            its points: deskew, fits to bent walls): this much ...
+        model_sigma_per_m: ... plus this share of the translation since the keyframe ...
+        model_sigma_rad: ... and in rotation this much ...
+        model_sigma_per_rad: ... plus this share of the rotation since the keyframe.
         lost_sigma_m: the standard deviation of a predicted-only pose (translation) ...
         lost_sigma_rad: ... and rotation.
         odometry_gate_chi2: where the lidar's answer and the wheel odometry's differ by more
@@ -109,6 +114,10 @@ class RobustParams:
     degenerate_sigma_m: float = 1.0
     unseen_ratio: float = 1e-4
     weak_ratio: float = 1e-2
+    model_sigma_m: float = 0.0003
+    model_sigma_per_m: float = 0.003
+    model_sigma_rad: float = math.radians(0.005)
+    model_sigma_per_rad: float = 0.003
     lost_sigma_m: float = 1.0
     lost_sigma_rad: float = 0.5
     odometry_gate_chi2: float = 16.3

@@ -311,6 +311,12 @@ class RobustEstimator:
                 sigma_v, sigma_w = 0.5 * prm.max_speed_mps * t_s, 0.5 * prm.max_yaw_rate_rps * t_s
                 grown = pred.cov + np.diag([sigma_v**2, sigma_v**2, sigma_w**2])
                 cov = seen @ cov @ seen.T + unseen @ grown @ unseen.T
+        # What the information cannot know: errors shared by all the points (a deskew off by the
+        # velocity's error, a line fitted to a bent wall), in proportion to the motion.
+        d_m, a_rad = math.hypot(float(x[0]), float(x[1])), abs(float(x[2]))
+        s_m = prm.model_sigma_m + prm.model_sigma_per_m * d_m
+        s_rad = prm.model_sigma_rad + prm.model_sigma_per_rad * a_rad
+        cov = cov + np.diag([s_m * s_m, s_m * s_m, s_rad * s_rad])
         return x, 0.5 * (cov + cov.T), degenerate
 
     def _disagrees(self, reg: Registration, x: FloatArray, pred: Prediction) -> bool:

@@ -21,13 +21,24 @@ from drivers.sim.odometry import WheelOdometry
 from drivers.sim.scenarios import SCENARIOS, Scenario, make_scenario
 from drivers.sim.sensor import SENSORS
 from drivers.sim.simulator import Simulator
-from estimator.odometry import OdometryTrack
+from estimator.odometry import OdometryNoise, OdometryTrack
 from estimator.robust import RobustEstimator
 from estimator.scan import FloatArray
 from estimator.types import Pose2
 
 CHI2_3DOF_95 = 7.815  # the 95 % quantile of χ² with 3 degrees of freedom
-MODES = ("lidar", "fused", "wheels")
+# "fused": the default noise model (wide enough for any base); "fused-matched": the noise the
+# simulated base has, as its `[odometry]` configuration would state it (about 1.5× its 2 % and
+# 1.5 % scale errors, its random walk in the floors).
+MODES = ("lidar", "fused", "fused-matched", "wheels")
+SIM_BASE_NOISE = OdometryNoise(
+    sigma_m_per_m=0.03,
+    sigma_rad_per_rad=0.025,
+    sigma_rad_per_m=0.005,
+    sigma_m_per_rad=0.01,
+    floor_m=0.002,
+    floor_rad=math.radians(0.1),
+)
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -53,7 +64,7 @@ def track_scenario(
     seed: int = 0,
     duration_s: float | None = None,
 ) -> Run:
-    """Run `mode` (lidar, fused or wheels) over `scenario` with the sensor `model`."""
+    """Run `mode` (one of `MODES`) over `scenario` with the sensor `model`."""
     sensor = SENSORS[model]
     sim = Simulator(scenario.world, scenario.motion, sensor, seed=seed)
     end_s = scenario.duration_s if duration_s is None else min(duration_s, scenario.duration_s)
@@ -61,7 +72,7 @@ def track_scenario(
     odo = WheelOdometry(scenario.motion, seed=seed, duration_s=end_s + 1.0)
     odo_t, odo_xyt = odo.samples()
     odo_ns = np.round(odo_t * 1e9).astype(np.int64)
-    track = OdometryTrack()
+    track = OdometryTrack(noise=SIM_BASE_NOISE if mode == "fused-matched" else None)
     est = RobustEstimator()
     est.reset(sim.scan(0).truth)
     fed = 0
@@ -81,7 +92,7 @@ def track_scenario(
         if mode == "wheels":
             poses.append(tuple(odo_xyt[max(fed - 1, 0)]))  # placeholder, replaced below
             continue
-        e = est.update(scan, track if mode == "fused" else None)
+        e = est.update(scan, track if mode.startswith("fused") else None)
         est.finish()
         poses.append((e.pose.x_m, e.pose.y_m, e.pose.theta_rad))
         covs.append(e.covariance)
@@ -218,7 +229,7 @@ def _line(name: str, model: str, mode: str, f: dict[str, object]) -> str:
         t, r = block["trans_m"], block["rot_deg"]
         return f"{t['mean']:.4f}/{t['max']:.3f} m {r['mean']:.3f}/{r['max']:.2f}°"
 
-    parts = [f"{name:<16}{model:<8}{mode:<7}", f"1s {w('1s')}", f"5s {w('5s')}"]
+    parts = [f"{name:<16}{model:<8}{mode:<14}", f"1s {w('1s')}", f"5s {w('5s')}"]
     for seg in ("turns", "spins", "corridor"):
         text = w("1s", seg)
         if text:
