@@ -122,12 +122,14 @@ class OdometryConfig(_Section, frozen=True, kw_only=True):
     key: str = ""
     stale_s: Annotated[float, msgspec.Meta(gt=0.0, le=60.0)] = 0.5
     max_clock_offset_s: Annotated[float, msgspec.Meta(gt=0.0, le=3600.0)] = 2.0
-    sigma_m_per_m: NoisePerUnit = 0.05
-    sigma_rad_per_rad: NoisePerUnit = 0.05
-    sigma_rad_per_m: NoisePerUnit = 0.02
-    sigma_m_per_rad: NoisePerUnit = 0.02
-    floor_m: NoiseFloor = 0.002
-    floor_rad: NoiseFloor = 0.0017453292519943296  # 0.1°
+    # estimator.OdometryNoise's defaults (written out: the config does not load numpy; a test
+    # checks that they agree).
+    sigma_m_per_m: NoisePerUnit = 0.1
+    sigma_rad_per_rad: NoisePerUnit = 0.1
+    sigma_rad_per_m: NoisePerUnit = 0.035
+    sigma_m_per_rad: NoisePerUnit = 0.05
+    floor_m: NoiseFloor = 0.01
+    floor_rad: NoiseFloor = 0.008726646259971648  # 0.5°
 
     def __post_init__(self) -> None:
         if self.key:

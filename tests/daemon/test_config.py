@@ -22,6 +22,16 @@ class TestDecode:
         assert config.zenoh.listen == ["tcp/127.0.0.1:7447"]
         assert config.zenoh.encoding == "json"
 
+    def test_odometry_noise_defaults_are_the_estimators(self) -> None:
+        """The config writes OdometryNoise's defaults out (it loads no numpy): they agree."""
+        import dataclasses
+
+        from estimator.odometry import OdometryNoise
+
+        odometry = load_config(None).odometry
+        for field in dataclasses.fields(OdometryNoise):
+            assert getattr(odometry, field.name) == getattr(OdometryNoise(), field.name)
+
     def test_default_baud_is_the_models_own(self) -> None:
         """Changing only the model gives that model's line rate (an LD06 streams at 230400)."""
         from daemon.device import line_baud
