@@ -164,7 +164,7 @@ class SimOdometry:
                 vx=float(velocity[i, 0]),
                 wz=float(velocity[i, 1]),
             )
-            self._put(self._codec.encode_odometry(sample))
+            self._put(self._codec.encode(sample))
             self.published += 1
         return int(stamps.shape[0])
 

@@ -83,8 +83,8 @@ class Codec:
             self._decoders[(JSON, wire_type)] = msgspec.json.Decoder(wire_type)
             self._decoders[(MSGPACK, wire_type)] = msgspec.msgpack.Decoder(wire_type)
 
-    def encode(self, message: Message) -> bytes:
-        """The message's bytes on this codec's wire.
+    def encode(self, message: Message | Odometry) -> bytes:
+        """The message's (or a base's wheel-odometry sample's) bytes on this codec's wire.
 
         Raises:
             NonFiniteError: some float in the message is NaN or infinite.
@@ -93,17 +93,6 @@ class Codec:
         if bad is not None:
             raise NonFiniteError(f"{type(message).__name__} has a non-finite number at {bad}")
         return self._encode(message)
-
-    def encode_odometry(self, sample: Odometry) -> bytes:
-        """A wheel-odometry sample on this codec's wire (what a base would publish).
-
-        Raises:
-            NonFiniteError: some float in the sample is NaN or infinite.
-        """
-        bad = non_finite_path(sample)
-        if bad is not None:
-            raise NonFiniteError(f"Odometry has a non-finite number at {bad}")
-        return self._encode(sample)
 
     def encode_json(self, obj: object) -> bytes:
         """Any builtin or Struct as JSON (for replies that must be readable whatever the wire)."""

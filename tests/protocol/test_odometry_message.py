@@ -60,9 +60,9 @@ class TestAccepted:
         sample = Odometry(stamp_ns=5, x=1.0, y=2.0, theta=0.5, vx=0.1)
         for wire in ("json", "msgpack"):
             codec = Codec(wire)
-            data = codec.encode_odometry(sample)
+            data = codec.encode(sample)
             assert codec.decode_odometry(data, codec.encoding) == sample
-        assert b"covariance" not in Codec().encode_odometry(sample)
+        assert b"covariance" not in Codec().encode(sample)
 
 
 class TestRefused:

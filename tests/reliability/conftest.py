@@ -9,7 +9,7 @@ from __future__ import annotations
 from collections.abc import Iterator
 
 import pytest
-from reliability_support import _FIGURES, Figures, Rig, poll, start_rig, stop_rig
+from reliability_support import _FIGURES, Figures, Rig, running_rig
 
 
 @pytest.fixture(scope="session")
@@ -28,12 +28,5 @@ def pytest_terminal_summary(terminalreporter: pytest.TerminalReporter) -> None:
 @pytest.fixture(scope="module")
 def rig(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Rig]:
     """One daemon on one fake RPLIDAR for a module's fault tests; poses flowing at the start."""
-    rig = start_rig(tmp_path_factory.mktemp("rig"), "rel")
-    try:
-        poll(lambda: rig.watch.poses(), timeout_s=30.0)
+    with running_rig(tmp_path_factory.mktemp("rig"), "rel") as rig:
         yield rig
-    finally:
-        logs = rig.daemon.logs()
-        rc = stop_rig(rig)
-        assert rc == 0, logs[-3000:]
-        assert not rig.watch.bad, f"undecodable or non-finite payloads: {rig.watch.bad[:3]}"

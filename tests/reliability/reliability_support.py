@@ -12,7 +12,8 @@ import json
 import math
 import threading
 import time
-from collections.abc import Iterable
+from collections.abc import Iterable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TypeVar
@@ -309,3 +310,18 @@ def stop_rig(rig: Rig) -> int:
     rc = rig.daemon.stop()
     rig.fake.stop()
     return rc
+
+
+@contextmanager
+def running_rig(tmp: Path, robot: str, *, extra: str = "") -> Iterator[Rig]:
+    """A rig with poses flowing, stopped cleanly at the end: the daemon exits 0 and no payload
+    it published was undecodable or non-finite."""
+    rig = start_rig(tmp, robot, extra=extra)
+    try:
+        poll(lambda: rig.watch.poses(), timeout_s=30.0)
+        yield rig
+    finally:
+        logs = rig.daemon.logs()
+        rc = stop_rig(rig)
+        assert rc == 0, logs[-3000:]
+        assert not rig.watch.bad, f"undecodable or non-finite payloads: {rig.watch.bad[:3]}"

@@ -19,7 +19,7 @@ import pytest
 import zenoh
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-from reliability_support import Figures, Rig, poll, start_rig, status_now, stop_rig
+from reliability_support import Figures, Rig, poll, running_rig, status_now
 
 from daemon.sim_odometry import SimOdometry
 from protocol import Pose, Status
@@ -29,17 +29,9 @@ ROBOT = "relodo"
 
 @pytest.fixture(scope="module")
 def rig(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Rig]:
-    rig = start_rig(
-        tmp_path_factory.mktemp("odometry"), ROBOT, extra='[odometry]\nsource = "zenoh"\n'
-    )
-    try:
-        poll(lambda: rig.watch.poses(), timeout_s=30.0)
+    extra = '[odometry]\nsource = "zenoh"\n'
+    with running_rig(tmp_path_factory.mktemp("odometry"), ROBOT, extra=extra) as rig:
         yield rig
-    finally:
-        logs = rig.daemon.logs()
-        rc = stop_rig(rig)
-        assert rc == 0, logs[-3000:]
-        assert not rig.watch.bad, f"undecodable or non-finite payloads: {rig.watch.bad[:3]}"
 
 
 class Base:
