@@ -110,8 +110,13 @@ def check_sandbox(lines: list[str]) -> None:
         and ("PROT_WRITE" in line or "mprotect(" in line)
     ]
     assert wx == []
-    # ProcSubset=pid and ProtectProc=invisible leave only the process's own /proc entries.
-    proc_entries = set(re.findall(r'\bopen(?:at)?\([^"]*"/proc/([^"/]+)', text))
+    # ProcSubset=pid and ProtectProc=invisible leave only the process's own /proc entries. One
+    # read outside them is glibc's: malloc opens /proc/sys/vm/overcommit_memory when it makes a
+    # new arena (more threads allocating at once, as under load); under the unit the open fails
+    # and malloc keeps its default, so it is allowed by its exact path.
+    proc_paths = set(re.findall(r'\bopen(?:at)?\([^"]*"/proc/([^"]+)"', text))
+    proc_paths.discard("sys/vm/overcommit_memory")
+    proc_entries = {path.split("/")[0] for path in proc_paths}
     assert {
         e for e in proc_entries if e not in ("self", "thread-self") and not e.isdigit()
     } == set()
