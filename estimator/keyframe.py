@@ -46,14 +46,18 @@ class Keyframe:
         return self._index
 
 
-def needs_new_keyframe(rel: Pose2, overlap: float, params: RobustParams) -> bool:
+def needs_new_keyframe(
+    rel: Pose2, overlap: float, params: RobustParams, *, full_turn: bool = False
+) -> bool:
     """Whether the scan at `rel` (in the keyframe frame) should replace the keyframe.
 
     After `keyframe_dist_m` or `keyframe_angle_rad` of motion the shared view starts to
-    shrink; a matched share below `keyframe_min_overlap` says so directly.
+    shrink; a matched share below `keyframe_min_overlap` says so directly. A `full_turn` scan
+    (a 360° lidar) sees the same scene at any heading, so turning alone renews nothing: in a
+    spin at 1.2 rad/s a 10° rule would chain seven keyframes a second, each adding its error.
     """
     return (
         math.hypot(rel.x_m, rel.y_m) > params.keyframe_dist_m
-        or abs(rel.theta_rad) > params.keyframe_angle_rad
+        or (not full_turn and abs(rel.theta_rad) > params.keyframe_angle_rad)
         or overlap < params.keyframe_min_overlap
     )

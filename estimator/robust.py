@@ -201,7 +201,8 @@ class RobustEstimator:
         self._rel_cov = cov_rel
         cov = self._compose_cov(kf, rel, cov_rel)
         # Renew the keyframe after enough motion or too little overlap.
-        if needs_new_keyframe(rel, reg.matched / reg.queried, prm):
+        full_turn = spacing * len(scan) >= FULL_TURN_SHARE * math.tau
+        if needs_new_keyframe(rel, reg.matched / reg.queried, prm, full_turn=full_turn):
             # A keyframe keeps the scan as deskewed by its own velocity.
             kf_feats = (
                 refit(feats, deskew(raw, tau, velocity), prm)
@@ -701,6 +702,8 @@ def _inverse3(m: FloatArray) -> FloatArray:
     return np.asarray(np.linalg.inv(0.5 * (m + m.T)))
 
 
+# A scan whose beams cover this share of a turn is a 360° scan (a few beams may be missing).
+FULL_TURN_SHARE = 0.95
 # Points off the lines must spread at least this much (σ of their smaller axis) to fix a pose.
 MIN_SPREAD_M = 0.1
 # The odometry scale is learnt over about this many scans' worth (1 / the rate).

@@ -22,6 +22,7 @@ from drivers.sim.scenarios import SCENARIOS, Scenario, make_scenario
 from drivers.sim.sensor import SENSORS
 from drivers.sim.simulator import Simulator
 from estimator.odometry import OdometryNoise, OdometryTrack
+from estimator.params import RobustParams
 from estimator.robust import RobustEstimator
 from estimator.scan import FloatArray
 from estimator.types import Pose2
@@ -63,6 +64,7 @@ def track_scenario(
     model: str = "rplidar",
     seed: int = 0,
     duration_s: float | None = None,
+    params: RobustParams | None = None,
 ) -> Run:
     """Run `mode` (one of `MODES`) over `scenario` with the sensor `model`."""
     sensor = SENSORS[model]
@@ -73,7 +75,7 @@ def track_scenario(
     odo_t, odo_xyt = odo.samples()
     odo_ns = np.round(odo_t * 1e9).astype(np.int64)
     track = OdometryTrack(noise=SIM_BASE_NOISE if mode == "fused-matched" else None)
-    est = RobustEstimator()
+    est = RobustEstimator(params)
     est.reset(sim.scan(0).truth)
     fed = 0
     stamps, truth, poses, covs = [], [], [], []

@@ -29,6 +29,20 @@ def test_spins_at_1_2_rad_s_keep_the_rotation() -> None:
     assert rot.max() <= 1.0
 
 
+def test_a_spin_between_two_bare_walls_keeps_the_rotation() -> None:
+    """The corridor's 180° spin at 1.2 rad/s: two parallel walls are all the scan sees, and a
+    360° scan needs no new keyframe for turning (each would add its error): 1 s windows stay
+    within 0.1° on average, 1° at worst."""
+    scenario = make_scenario("corridor")
+    run = track_scenario(scenario, "lidar", duration_s=22.0)
+    _, rot, t = window_errors(run, 1.0)
+    spin = scenario.mask("spins", t) & scenario.mask("spins", t + 1.0)
+    assert spin.sum() >= 20
+    print(f"corridor spin rotation, 1 s windows: mean {rot[spin].mean():.3f}°")
+    assert rot[spin].mean() <= 0.1
+    assert rot.max() <= 1.0
+
+
 def test_a_featureless_corridor_invents_no_motion() -> None:
     """Two bare walls: lidar alone cannot see the axis. The estimate never moves faster than
     the true top speed + 20 %, says `degenerate`, and its covariance grows to cover the error;
