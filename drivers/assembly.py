@@ -5,8 +5,15 @@ Spinning sensors (RPLIDAR, LD06/LD19) stream samples with device angles in degre
 angle wraps from above 340° to below 20°), drops the first, partial one, and builds `Scan`s in
 the laser frame (counter-clockwise: θ_laser = −θ_device).
 
-Stamps: these protocols carry no usable clock, so a scan is stamped with the host time at which
-its last sample was read, minus the sweep time up to that sample. A read can hold several
+Stamps and beam times from the device's clock: a driver that knows each sample's device time
+(the LD06's packet timestamps, the RPLIDAR's sample count × its fixed sample period) passes
+them with `device_time_s` and a `clock.DeviceClock` at construction; a scan is then stamped
+with the host time of its first beam through that clock, and each beam's offset is its device
+time after the first beam's (in host seconds). A busy host or bursty reads cannot move either:
+the clock follows the lowest delays only.
+
+Without device times (the fallback), a scan is stamped with the host time at which its last
+sample was read, minus the sweep time up to that sample. A read can hold several
 revolutions (a late read, a burst after a busy moment), so that time is the read's time minus
 the time of the samples that came after the revolution's last one in the same read: with the
 device's fixed sample period (RPLIDAR), their count times it; else the angle they swept at the
@@ -24,6 +31,7 @@ from typing import Literal
 import numpy as np
 import numpy.typing as npt
 
+from drivers.clock import DeviceClock
 from estimator.scan import FloatArray, Scan
 
 BoolArray = npt.NDArray[np.bool_]
@@ -53,6 +61,7 @@ class SweepAssembler:
         max_samples: a "revolution" longer than this is malformed and dropped.
         sample_period_s: the device's time per sample; a revolution's period is then its sample
             count times this (else measured, starting from `nominal_period_s`).
+        clock: maps the device times given to `push` to host times (required for them).
     """
 
     WRAP_FROM_DEG = 340.0
@@ -67,8 +76,10 @@ class SweepAssembler:
         nominal_period_s: float,
         max_samples: int = 20_000,
         sample_period_s: float | None = None,
+        clock: DeviceClock | None = None,
     ) -> None:
         self.sample_period_s = sample_period_s
+        self.clock = clock
         self.boundary = boundary
         self.min_range_m = min_range_m
         self.max_range_m = max_range_m
@@ -82,7 +93,8 @@ class SweepAssembler:
         self._last_done_ns: int | None = None
         self._last_angle = math.nan
         self._have_start = False  # the pending samples begin at a revolution boundary
-        self._pending: list[tuple[FloatArray, FloatArray, FloatArray]] = []
+        # (angle, distance, intensity, device time or None) per pushed piece
+        self._pending: list[tuple[FloatArray, FloatArray, FloatArray, FloatArray | None]] = []
         self._pending_n = 0
 
     @property
@@ -107,6 +119,7 @@ class SweepAssembler:
         *,
         start: BoolArray | None = None,
         period_s: float | None = None,
+        device_time_s: FloatArray | None = None,
     ) -> list[Scan]:
         """Add samples read at host time `recv_ns`; return the revolutions they complete.
 
@@ -120,7 +133,11 @@ class SweepAssembler:
             recv_ns: host time (Unix ns) at which these bytes were read (the last sample's).
             start: new-revolution flags ("flag" boundary only).
             period_s: the device's own revolution period, if it reports one.
+            device_time_s: each sample's device time (s, continuous); stamps and beam times
+                then come from it through `clock` instead of from `recv_ns`.
         """
+        if device_time_s is not None and self.clock is None:
+            raise ValueError("device times need the assembler's clock")
         if period_s is not None and period_s > 0.0:
             self._period_s = period_s
             self._measured = self._device_clock = True
@@ -144,8 +161,9 @@ class SweepAssembler:
         for k, cut in enumerate((*cut_list, None)):
             end = n if cut is None else cut
             if end > begin:
+                dev = None if device_time_s is None else device_time_s[begin:end]
                 self._pending.append(
-                    (angle_deg[begin:end], distance_mm[begin:end], intensity[begin:end])
+                    (angle_deg[begin:end], distance_mm[begin:end], intensity[begin:end], dev)
                 )
                 self._pending_n += end - begin
             if cut is None:
@@ -183,11 +201,20 @@ class SweepAssembler:
         angle = np.concatenate([p[0] for p in parts])
         dist = np.concatenate([p[1] for p in parts])
         inten = np.concatenate([p[2] for p in parts])
-        period_s = self._period_for(count)
-        offsets = np.mod(angle - angle[0], 360.0) / 360.0 * period_s
+        devs = [p[3] for p in parts]
+        if self.clock is not None and all(d is not None for d in devs):
+            # the device's clock: the first beam's host time, the others after it
+            dev_s = np.concatenate([d for d in devs if d is not None])
+            # never decreasing: a packet's smoothed time may step back by a few µs
+            offsets = np.maximum.accumulate(np.maximum(dev_s - dev_s[0], 0.0)) * self.clock.rate
+            stamp_ns = self.clock.host_ns(float(dev_s[0]))
+        else:
+            period_s = self._period_for(count)
+            offsets = np.mod(angle - angle[0], 360.0) / 360.0 * period_s
+            stamp_ns = recv_ns - round(float(offsets[-1]) * 1e9)
         ranges = dist / 1000.0
         # read jitter must not make stamps go backwards: the estimator needs them increasing
-        stamp_ns = max(recv_ns - round(float(offsets[-1]) * 1e9), self._last_stamp_ns + 1)
+        stamp_ns = max(stamp_ns, self._last_stamp_ns + 1)
         self._last_stamp_ns = stamp_ns
         self.scans += 1
         return Scan(

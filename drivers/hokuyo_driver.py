@@ -1,4 +1,13 @@
-"""The Hokuyo SCIP 2.0 driver: query the sensor, start MD scanning, one Scan per reply."""
+"""The Hokuyo SCIP 2.0 driver: query the sensor, start MD scanning, one Scan per reply.
+
+Beam times come from the sensor's clock. SCIP 2.0 (C-42-03320B, "Time Stamp") defines a
+reply's 24-bit ms timestamp as the timer's value at step 0 of the scan, so step s was measured
+`s` step times after it, whichever steps were asked for; the timestamp is unwrapped and mapped
+to host time by a `DeviceClock` fed with each reply's last step (the earliest the reply can
+have left the sensor; transfer time is taken as constant and folds into the clock's offset).
+The scan's stamp is its first beam's host time. A reply whose time the clock holds as a suspect
+(a garbled timestamp that passed the line checksum, or a jump not yet confirmed) is dropped.
+"""
 
 from __future__ import annotations
 
@@ -9,6 +18,7 @@ import numpy as np
 
 from drivers.assembly import valid_mask
 from drivers.base import BaseDriver
+from drivers.clock import DeviceClock, WrapCounter
 from drivers.errors import DeviceError, DriverConfigError
 from drivers.hokuyo import (
     TIMESTAMP_WRAP_MS,
@@ -23,8 +33,6 @@ from drivers.stats import FrameStats
 from estimator.scan import Scan
 
 _REQUIRED_PP = ("DMIN", "DMAX", "ARES", "AMIN", "AMAX", "AFRT", "SCAN")
-# replies read together further apart than this by the device clock: the clock is not trusted
-MAX_GAP_PERIODS = 8
 
 
 class HokuyoDriver(BaseDriver):
@@ -70,6 +78,8 @@ class HokuyoDriver(BaseDriver):
         self._seq = 0
         self._last_stamp_ns = 0
         self._md_echo = ""
+        self.clock = DeviceClock()
+        self._wrap = WrapCounter(TIMESTAMP_WRAP_MS)
 
     def _command(self, line: str, name: str, timeout_s: float | None = None) -> ScipReply:
         self._transport.write(encode_command(line))
@@ -85,6 +95,9 @@ class HokuyoDriver(BaseDriver):
     def _start(self) -> None:
         self._decoder.reset()
         self._transport.reset_input()
+        # the sensor may have restarted (its timer too): a new clock; stamps still increase
+        self.clock.reset()
+        self._wrap.reset()
         self._command("SCIP2.0", "SCIP2.0")  # older URG firmware boots in SCIP 1.1
         self._command("QT", "QT")  # a sensor left streaming by someone else
         vv = self._command("VV", "VV")
@@ -134,25 +147,30 @@ class HokuyoDriver(BaseDriver):
         echo_ok = [f for f in replies if f.echo[:13] == self._md_echo[:13]]
         self._decoder.stats.rejected += len(replies) - len(echo_ok)
         replies = echo_ok
-        # The last reply read ended just now; each earlier one ended as much earlier as the
-        # device's clock says (a lost reply between two leaves a gap of two periods).
-        done_ns = [recv_ns] * len(replies)
-        for i in range(len(replies) - 2, -1, -1):
-            done_ns[i] = done_ns[i + 1] - self._reply_gap_ns(replies[i], replies[i + 1])
-        scans = [self._to_scan(f, t) for f, t in zip(replies, done_ns, strict=True)]
+        # all of the read's replies into the clock first: the last one, the least delayed,
+        # may lower the envelope that the earlier ones' stamps come from
+        timed = [(f, self._time_reply(f, recv_ns)) for f in replies]
+        scans = [self._build_scan(f, step0_s) for f, step0_s in timed if step0_s is not None]
         self._stats.scans = self._seq
         return scans
 
-    def _reply_gap_ns(self, earlier: ScipScan, later: ScipScan) -> int:
-        """The time between two scans' replies: their device timestamps' difference when it is
-        plausible (a garbled or restarted clock is not), else one scan period."""
-        period_ns = round(60e9 / self._params["SCAN"])
-        gap_ns = ((later.timestamp_ms - earlier.timestamp_ms) % TIMESTAMP_WRAP_MS) * 1_000_000
-        if period_ns // 2 <= gap_ns <= MAX_GAP_PERIODS * period_ns:
-            return gap_ns
-        return period_ns
+    def _time_reply(self, frame: ScipScan, recv_ns: int) -> float | None:
+        """The device time (s) of the reply's step 0, or None when the clock holds it as a
+        suspect (it is dropped)."""
+        step0_s = self._wrap.unwrap(frame.timestamp_ms) / 1000.0  # the timer at step 0
+        last_step = frame.start_step + frame.cluster * frame.ranges_mm.shape[0] - 1
+        if not self.clock.update(step0_s + last_step * self._step_s, recv_ns):
+            self._decoder.stats.rejected += 1
+            return None
+        return step0_s
 
-    def _to_scan(self, frame: ScipScan, recv_ns: int) -> Scan:
+    def _to_scan(self, frame: ScipScan, recv_ns: int) -> Scan | None:
+        """The Scan of one reply read alone at `recv_ns` (None: its time is not trusted)."""
+        step0_s = self._time_reply(frame, recv_ns)
+        return None if step0_s is None else self._build_scan(frame, step0_s)
+
+    def _build_scan(self, frame: ScipScan, step0_s: float) -> Scan:
+        """The Scan of one reply whose step 0 was at device time `step0_s`."""
         p = self._params
         n = frame.ranges_mm.shape[0]
         # a cluster's range is reported at the middle of its steps
@@ -165,10 +183,10 @@ class HokuyoDriver(BaseDriver):
         # values below DMIN are error codes (no echo, low intensity, …), not distances; values on
         # a data line that failed its checksum are lost, not measured
         valid = valid_mask(ranges_m, p["DMIN"] / 1000.0, max_m) & frame.good
-        offsets = (steps - steps[0]) * self._step_s
+        offsets = (steps - steps[0]) * self._step_s * self.clock.rate
         self._seq += 1
-        # read jitter must not make stamps go backwards: the estimator needs them increasing
-        stamp_ns = max(recv_ns - round(float(offsets[-1]) * 1e9), self._last_stamp_ns + 1)
+        stamp_ns = self.clock.host_ns(step0_s + float(steps[0]) * self._step_s)
+        stamp_ns = max(stamp_ns, self._last_stamp_ns + 1)  # also across a reconnect
         self._last_stamp_ns = stamp_ns
         return Scan(
             stamp_ns=stamp_ns,

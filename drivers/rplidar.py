@@ -457,6 +457,16 @@ class RplidarDecoder:
         self._last_base_deg: float | None = None
 
     @property
+    def held_samples(self) -> int:
+        """Samples received but not yet returned: a capsule's angles need its successor's, so
+        the last capsule read waits for the next one."""
+        if self._prev_capsule is None:
+            return 0
+        if self._stream == AnsType.MEASUREMENT_DENSE_CAPSULED:
+            return DENSE_SAMPLES
+        return EXPRESS_SAMPLES
+
+    @property
     def stream_type(self) -> int | None:
         """The descriptor type of the stream being decoded, or None."""
         return self._stream

@@ -1,4 +1,11 @@
-"""The RPLIDAR driver: start the device, decode its stream, assemble revolutions into Scans."""
+"""The RPLIDAR driver: start the device, decode its stream, assemble revolutions into Scans.
+
+The RPLIDAR has no clock, but it samples at a fixed rate (GET_SAMPLERATE): a sample's device
+time is its number in the stream times the sample period, counting the samples a gap in the
+angles shows were lost. A `DeviceClock` maps that to host time from the lowest-delay reads (a
+filtered arrival clock), fed once per read with the last sample received (plus its frame's
+time on the wire), so bursty reads and a busy host cannot move the stamps.
+"""
 
 from __future__ import annotations
 
@@ -8,9 +15,12 @@ import numpy as np
 
 from drivers.assembly import SweepAssembler
 from drivers.base import BaseDriver
+from drivers.clock import DeviceClock
 from drivers.errors import DeviceError, DriverConfigError
 from drivers.rplidar import (
+    CAPSULE_SIZE,
     LEGACY_SAMPLE_US,
+    NODE_SIZE,
     AnsType,
     Command,
     Descriptor,
@@ -25,11 +35,62 @@ from drivers.rplidar import (
 )
 from drivers.stats import FrameStats
 from drivers.transport import SerialTransport, Transport
-from estimator.scan import Scan
+from estimator.scan import FloatArray, Scan
 
 # scan mode -> (request bytes given the express working mode, expected stream type)
 SCAN_MODES = ("standard", "express", "dense")
 _HEALTH = {0: "ok", 1: "warning", 2: "error"}
+BITS_PER_BYTE = 10  # 8N1
+# a step between consecutive samples' angles this many times the usual one means samples were
+# lost; express angles carry per-sample compensation offsets (up to ~8°), so only a whole lost
+# capsule shows there
+LOST_GAP_STEPS = {"standard": 1.75, "express": 16.0, "dense": 1.75}
+
+
+class SampleCounter:
+    """Numbers the samples of a fixed-rate stream, counting those an angle gap shows lost.
+
+    Args:
+        gap_steps: a step between two samples' angles this many times the median step, with
+            normal steps before and after it, is a gap of round(step / median) − 1 lost
+            samples (beyond one revolution: unseen).
+    """
+
+    def __init__(self, gap_steps: float) -> None:
+        self.gap_steps = gap_steps
+        self.count = 0  # samples so far (device time: count × sample period)
+        self.lost = 0
+        self._last_deg: float | None = None
+
+    def reset(self) -> None:
+        self.count = 0
+        self._last_deg = None
+
+    def number(self, angle_deg: FloatArray) -> FloatArray:
+        """The stream numbers of these consecutive samples."""
+        n = angle_deg.shape[0]
+        prev = np.empty(n)
+        prev[1:] = angle_deg[:-1]
+        prev[0] = angle_deg[0] if self._last_deg is None else self._last_deg
+        step = np.mod(angle_deg - prev, 360.0)
+        typical = float(np.median(step[1:])) if n > 8 else 0.0
+        advance = np.ones(n)
+        if self._last_deg is None:
+            advance[0] = 0.0
+        if typical > 0.0:
+            normal = step <= self.gap_steps * typical
+            # a gap only between normal steps: a garbled angle (standard nodes have no
+            # checksum) or a misaligned run steps out and back at random, and must not count
+            # as lost samples; a gap at either end of a read is not counted (rare)
+            gaps = ~normal
+            gaps[1:-1] &= normal[:-2] & normal[2:]
+            gaps[0] = gaps[-1] = False
+            advance[gaps] = np.maximum(np.round(step[gaps] / typical), 1.0)
+            self.lost += int((advance[gaps] - 1.0).sum())
+        numbers = self.count + np.cumsum(advance) - (0.0 if self._last_deg is None else 1.0)
+        self.count = int(numbers[-1]) + 1
+        self._last_deg = float(angle_deg[-1])
+        return np.asarray(numbers, np.float64)
 
 
 class RplidarDriver(BaseDriver):
@@ -76,6 +137,9 @@ class RplidarDriver(BaseDriver):
         self.max_range_m = max_range_m
         self._decoder = RplidarDecoder()
         self._pending: list[Any] = []  # frames that arrived with the scan descriptor
+        self.clock = DeviceClock()
+        self._counter = SampleCounter(LOST_GAP_STEPS[scan_mode])
+        self._frame_wire_s = 0.0
         self._assembler = self._new_assembler(LEGACY_SAMPLE_US * 1e-6)
         self._info.update(scan_mode=scan_mode)
 
@@ -90,6 +154,7 @@ class RplidarDriver(BaseDriver):
             max_range_m=self.max_range_m,
             nominal_period_s=0.1,
             sample_period_s=sample_period_s,
+            clock=self.clock,
         )
 
     def _request(self, cmd: int, want: type[Any], what: str, timeout_s: float | None = None) -> Any:
@@ -135,10 +200,14 @@ class RplidarDriver(BaseDriver):
         t.set_dtr(False)
         if self.motor_pwm:
             t.write(encode_set_motor_pwm(self.motor_pwm))
-        # counters and the stamp clock carry over a reconnect; partial revolutions do not
+        # counters carry over a reconnect; partial revolutions and the sample clock do not
         self._assembler.reset()
         self._assembler.sample_period_s = sample_us * 1e-6
         self._decoder.reset()
+        self._counter.reset()
+        self.clock.reset()
+        frame_bytes = NODE_SIZE if self.scan_mode == "standard" else CAPSULE_SIZE
+        self._frame_wire_s = frame_bytes * BITS_PER_BYTE / self.baud
         if self.scan_mode == "standard":
             t.write(encode_request(Command.SCAN))
             expected = AnsType.MEASUREMENT
@@ -172,13 +241,19 @@ class RplidarDriver(BaseDriver):
         batches = [f for f in frames if isinstance(f, Measurements) and len(f)]
         scans: list[Scan] = []
         if batches:
-            # one push for the whole read: each revolution is stamped by the samples after it
+            angle = np.concatenate([b.angle_deg for b in batches])
+            sample_s = self._assembler.sample_period_s or LEGACY_SAMPLE_US * 1e-6
+            device_s = self._counter.number(angle) * sample_s
+            # the last sample received: a held capsule's, after those returned
+            last_s = (self._counter.count - 1 + self._decoder.held_samples) * sample_s
+            self.clock.update(last_s + self._frame_wire_s, recv_ns)
             scans = self._assembler.push(
-                np.concatenate([b.angle_deg for b in batches]),
+                angle,
                 np.concatenate([b.distance_mm for b in batches]),
                 np.concatenate([b.quality for b in batches]).astype(np.float64),
                 recv_ns,
                 start=np.concatenate([b.start for b in batches]),
+                device_time_s=device_s,
             )
         self._stats.scans = self._assembler.scans
         self._stats.scans_dropped = self._assembler.dropped

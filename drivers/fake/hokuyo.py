@@ -156,7 +156,8 @@ class FakeHokuyo(SimDevice):
         # a cluster reports its nearest valid range, or an error code if it has none
         nearest = padded.reshape(n, cluster).min(axis=1)
         values = np.where(np.isfinite(nearest), nearest, NO_ECHO).astype(np.int64)
-        stamp_ms = round(self.wall_time(scan.start_s) * 1000.0)
+        # SCIP: the sensor's 24-bit ms timer at step 0 of the scan (the simulated beam 0)
+        stamp_ms = math.floor(self.device_ms(scan.start_s))
         return encode_scan_reply(echo, status, stamp_ms, values)
 
     def render(self, scan: SimScan) -> list[tuple[float, bytes]]:

@@ -10,7 +10,7 @@ import numpy as np
 
 from drivers.fake.pty import Faults
 from drivers.fake.stream import SampleGrouper, SimDevice, device_angles_deg, ranges_mm
-from drivers.ld06 import PACKET_SIZE, POINTS_PER_PACKET, encode_packets
+from drivers.ld06 import BAUD, PACKET_SIZE, POINTS_PER_PACKET, encode_packets
 from drivers.sim import SimScan, Simulator
 
 INTENSITY = 200  # a typical return on a painted wall; 0 for no return
@@ -20,6 +20,10 @@ class FakeLd06(SimDevice):
     """The real LD06 streams from power-on and takes no commands. The fake starts streaming
     when a client puts the pty in raw mode (see `drivers.fake.pty`), so that what it sends is
     not flushed by the client's open; a real host loses those early bytes the same way.
+
+    Each packet carries the device's ms clock at its first point (`device_ms`: from power-on,
+    wrapping at 30000, optionally skewed) and leaves after its last point plus its 47 bytes'
+    time at 230400 baud.
 
     Args:
         simulator: scene and sensor (`SENSORS["ld06"]`); see `SimDevice` for the rest.
@@ -33,6 +37,7 @@ class FakeLd06(SimDevice):
         faults: Faults | None = None,
         **kwargs: Any,
     ) -> None:
+        kwargs.setdefault("baud", BAUD)
         super().__init__(simulator, link=link, faults=faults, **kwargs)
         self._grouper = SampleGrouper(POINTS_PER_PACKET)
 
@@ -50,7 +55,8 @@ class FakeLd06(SimDevice):
         if k == 0:
             return []
         speed = round(360.0 * self.simulator.sensor.rate_hz * self.time_scale)
-        stamp_ms = np.round((t[:, 0] - self._sim0) / self.time_scale * 1000.0).astype(np.int64)
+        # the device's clock at each packet's first point; encode_packets wraps it at 30000
+        stamp_ms = np.floor([self.device_ms(float(t0)) for t0 in t[:, 0]]).astype(np.int64)
         data = encode_packets(
             np.full(k, speed),
             angles[:, 0],
@@ -59,7 +65,11 @@ class FakeLd06(SimDevice):
             np.where(dists > 0, INTENSITY, 0),
             stamp_ms,
         )
-        return [(float(t[i, -1]), data[i * PACKET_SIZE : (i + 1) * PACKET_SIZE]) for i in range(k)]
+        wire_sim_s = self.wire_s(PACKET_SIZE) * self.time_scale  # sent after its last point
+        return [
+            (float(t[i, -1]) + wire_sim_s, data[i * PACKET_SIZE : (i + 1) * PACKET_SIZE])
+            for i in range(k)
+        ]
 
     def on_unplug(self) -> None:
         super().on_unplug()

@@ -177,12 +177,15 @@ class PtyDevice:
     def on_unplug(self) -> None:
         """Forget the device's state (power is gone)."""
 
-    def send(self, data: bytes, *, lossless: bool = False) -> None:
+    def send(self, data: bytes, *, lossless: bool = False, wait_s: float | None = None) -> None:
         """Send `data` to the client, with faults applied.
 
         Like a UART, the device does not wait for a slow reader: bytes that do not fit in the pty
-        buffer are lost (counted). `lossless` waits for room instead (fast replay).
+        buffer are lost (counted). `lossless` waits for room instead (fast replay), for at most
+        `wait_s` if given (a reader that stopped reading must not hang the device thread, which
+        holds the device lock meanwhile); what is left then is lost.
         """
+        deadline = None if wait_s is None else time.monotonic() + wait_s
         if not data or self._master is None:
             return
         if time.monotonic() < self._stall_until:
@@ -197,7 +200,7 @@ class PtyDevice:
             try:
                 n = os.write(fd, view)
             except BlockingIOError:
-                if not lossless:
+                if not lossless or (deadline is not None and time.monotonic() > deadline):
                     self.counters.bytes_lost += len(view)
                     return
                 with contextlib.suppress(OSError, ValueError):

@@ -61,6 +61,7 @@ class FakeRplidar(SimDevice):
         faults: Faults | None = None,
         **kwargs: Any,
     ) -> None:
+        kwargs.setdefault("baud", 115200)  # A1/A2M8
         super().__init__(simulator, link=link, faults=faults, **kwargs)
         self.device_model = model
         self.firmware = firmware
@@ -124,9 +125,11 @@ class FakeRplidar(SimDevice):
             start[0] = True
             nodes = encode_nodes(angle, dist, quality, start)
             step = NODES_PER_CHUNK
+            # a node leaves as it is measured: the chunk is in once its last node's bytes are
+            node_wire_s = self.wire_s(NODE_SIZE) * self.time_scale
             return [
                 (
-                    float(times[min(i + step, angle.shape[0]) - 1]),
+                    float(times[min(i + step, angle.shape[0]) - 1]) + node_wire_s,
                     nodes[i * NODE_SIZE : (i + step) * NODE_SIZE],
                 )
                 for i in range(0, angle.shape[0], step)
@@ -141,8 +144,9 @@ class FakeRplidar(SimDevice):
             data = encode_express_capsules(angles[:, 0], dists, None, new_scan)
         else:
             data = encode_dense_capsules(angles[:, 0], dists, new_scan)
+        capsule_wire_s = self.wire_s(CAPSULE_SIZE) * self.time_scale  # sent after its samples
         return [
-            (float(t[i, -1]), data[i * CAPSULE_SIZE : (i + 1) * CAPSULE_SIZE])
+            (float(t[i, -1]) + capsule_wire_s, data[i * CAPSULE_SIZE : (i + 1) * CAPSULE_SIZE])
             for i in range(angles.shape[0])
         ]
 

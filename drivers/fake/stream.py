@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import os
+import time
 from collections import deque
 
 import numpy as np
@@ -13,6 +14,7 @@ from drivers.sim import SENSORS, SimScan, Simulator, default_trajectory, default
 from estimator.scan import FloatArray
 
 LOOKAHEAD_S = 0.03  # render this far ahead of the wall clock (sim rendering takes ~1 ms)
+LAG_RELEASE_WAIT_S = 1.0  # the longest a lag's backlog waits for a reader to make room
 
 
 def default_simulator(model: str, *, seed: int = 0, rate_hz: float | None = None) -> Simulator:
@@ -41,6 +43,11 @@ class SimDevice(PtyDevice):
         simulator: the world, trajectory and sensor; public so tests can read the truth.
         time_scale: device time runs this many times faster than wall time (tests use > 1).
         history: how many streamed `SimScan`s to keep in `history` (truth for tests).
+        baud: the line speed whose byte time delays each chunk after its last sample, as on a
+            real UART (0: none, a USB device).
+        clock_ppm: the device's crystal error: its ms clock (`device_ms`) runs this many
+            millionths fast against the wall clock.
+        clock_start_ms: the device clock's reading at power-on (the first stream start).
         link, faults: as `PtyDevice`.
     """
 
@@ -50,14 +57,26 @@ class SimDevice(PtyDevice):
         *,
         time_scale: float = 1.0,
         history: int = 64,
+        baud: int = 0,
+        clock_ppm: float = 0.0,
+        clock_start_ms: float = 0.0,
         link: str | os.PathLike[str] | None = None,
         faults: Faults | None = None,
     ) -> None:
-        if time_scale <= 0:
-            raise ValueError("time_scale must be positive")
+        if time_scale <= 0 or baud < 0:
+            raise ValueError("time_scale must be positive and baud not negative")
         super().__init__(link=link, faults=faults)
         self.simulator = simulator
         self.time_scale = time_scale
+        self.baud = baud
+        self.clock_ppm = clock_ppm
+        self.clock_start_ms = clock_start_ms
+        self._power_on_s: float | None = None  # wall time the device clock started
+        self._lag_s = 0.0
+        self._lag_until = 0.0
+        # how late each write left against its freshest chunk's due time (the fake's own
+        # delivery delay: a thread in a busy process is late too); truth for tests
+        self.lateness_s: deque[float] = deque(maxlen=4096)
         self.history: deque[SimScan] = deque(maxlen=history)
         self.streaming = False
         self._queue: deque[tuple[float, bytes]] = deque()
@@ -73,8 +92,28 @@ class SimDevice(PtyDevice):
     def wall_time(self, sim_s: float) -> float:
         return self._t0 + (sim_s - self._sim0) / self.time_scale
 
+    def device_ms(self, sim_s: float) -> float:
+        """The device's own ms clock at sim time `sim_s` (counting from power-on, unwrapped)."""
+        power_on_s = self._t0 if self._power_on_s is None else self._power_on_s
+        elapsed_ms = (self.wall_time(sim_s) - power_on_s) * 1000.0
+        return self.clock_start_ms + elapsed_ms * (1.0 + self.clock_ppm * 1e-6)
+
+    def wire_s(self, n_bytes: int) -> float:
+        """How long `n_bytes` take on the line (0 for a USB device)."""
+        return n_bytes * 10.0 / self.baud if self.baud else 0.0
+
+    def lag(self, seconds: float, duration_s: float) -> None:
+        """For the next `duration_s`, deliver everything `seconds` late (a USB hub or host
+        controller sitting on the data, a busy host), then the backlog at once, none lost;
+        unlike `stall`, which loses the data. Reads in the meantime get stale bytes."""
+        with self._lock:
+            self._lag_s = seconds
+            self._lag_until = time.monotonic() + duration_s
+
     def start_stream(self, now_s: float) -> None:
         """Start sending revolutions from the next index, the first one starting now."""
+        if self._power_on_s is None:
+            self._power_on_s = now_s
         self.streaming = True
         self._queue.clear()
         self._sim0 = self.simulator.start_s(self._next_index)
@@ -99,12 +138,24 @@ class SimDevice(PtyDevice):
             self.history.append(scan)
             for sim_due, data in self.render(scan):
                 self._queue.append((self.wall_time(sim_due), data))
-        while self._queue and self._queue[0][0] <= now_s:
-            self.send(self._queue.popleft()[1])
-        return self._queue[0][0] if self._queue else None
+        lag_s = self._lag_s if now_s < self._lag_until else 0.0
+        released = lag_s == 0.0 and self._lag_s > 0.0
+        if released:
+            self._lag_s = 0.0
+        due: list[bytes] = []
+        last_due_s = 0.0
+        while self._queue and self._queue[0][0] + lag_s <= now_s:
+            last_due_s, data = self._queue.popleft()
+            due.append(data)
+        if due:
+            self.lateness_s.append(now_s - last_due_s)
+            # a lag's backlog goes out in one write, as the hub releases it, all of it
+            self.send(b"".join(due), lossless=released, wait_s=LAG_RELEASE_WAIT_S)
+        return self._queue[0][0] + lag_s if self._queue else None
 
     def on_unplug(self) -> None:
         self.stop_stream()
+        self._power_on_s = None  # power is gone: the device clock starts again
 
 
 class SampleGrouper:

@@ -144,7 +144,8 @@ def rplidar_nodes(sizes: list[int], tail: int = 1, lead: int = 0) -> bytes:
 def test_rplidar_revolutions_in_one_read_are_a_revolution_apart() -> None:
     """Three revolutions in the read that carried the scan descriptor, two in the next: the
     stamps are 400 samples × 250 µs = 100 ms apart, and the last is the read time minus the
-    sample after it and its own sweep."""
+    last node's time on the wire (5 bytes at 115200 baud), the sample after it and its own
+    sweep (the reads come at once: the later, less delayed one sets the clock)."""
     dev = ScriptedDevice(
         rplidar_responder(),
         [rplidar_nodes([400] * 3, tail=0, lead=100), rplidar_nodes([400] * 2, tail=1)],
@@ -157,7 +158,8 @@ def test_rplidar_revolutions_in_one_read_are_a_revolution_apart() -> None:
     gaps_s = np.diff([s.stamp_ns for s in scans]) / 1e9
     np.testing.assert_allclose(gaps_s, 400 * SAMPLE_US * 1e-6, atol=1e-6)
     _, before_ns, after_ns = reads[-1]
-    back_ns = round((1 + 399) * SAMPLE_US * 1e3)  # the sample after it + its own sweep
+    wire_ns = round(rp.NODE_SIZE * 10 / 115200 * 1e9)
+    back_ns = round((1 + 399) * SAMPLE_US * 1e3) + wire_ns  # + the sample after it, its sweep
     assert before_ns - back_ns <= scans[-1].stamp_ns <= after_ns - back_ns
 
 
@@ -207,25 +209,30 @@ def test_stamps_never_go_backwards() -> None:
 # ---------------------------------------------------------------- LD06
 
 
-def ld06_packets(revs: int, per_rev: int = 36, speed_deg_s: int = 3600) -> bytes:
-    """`revs` revolutions of 12-point packets from 0°, then one packet of the next."""
+def ld06_packets(
+    revs: int, per_rev: int = 36, speed_deg_s: int = 3600, t0_ms: float = 0.0
+) -> bytes:
+    """`revs` revolutions of 12-point packets from 0°, then one packet of the next; each
+    packet stamped, as the device does, with the ms of its first point from `t0_ms`."""
     k = revs * per_rev + 1
     start = (np.arange(k) % per_rev) * (360.0 / per_rev)
     end = start + (360.0 / per_rev) * (11 / 12)
+    packet_ms = 360.0 / per_rev / speed_deg_s * 1000.0
     return ld.encode_packets(
         np.full(k, speed_deg_s),
         start,
         end,
         np.full((k, 12), 2000),
         np.full((k, 12), 200),
-        (np.arange(k) * 10) % 30000,
+        np.round(t0_ms + np.arange(k) * packet_ms).astype(np.int64) % 30000,
     )
 
 
 def test_ld06_revolutions_in_the_first_read_are_a_revolution_apart() -> None:
     """The LD06 streams unasked: the read `open()` waits on carries three revolutions and the
-    next read two more; stamps are 360° / 3600 °/s = 100 ms apart."""
-    stream = ld06_packets(6)
+    next read two more; stamps are 360° / 3600 °/s = 100 ms apart, by the packets' own
+    clock (1 ms steps, smoothed)."""
+    stream = ld06_packets(6, t0_ms=60.0 / 3600.0 * 1000.0)  # 60° after the first packet
     size = ld.PACKET_SIZE * 36
     # the revolution in progress when reading began is dropped
     first = ld.encode_packets(
@@ -243,7 +250,7 @@ def test_ld06_revolutions_in_the_first_read_are_a_revolution_apart() -> None:
     scans = [s for r in reads for s in r[0]]
     assert len(scans) >= 5
     gaps_s = np.diff([s.stamp_ns for s in scans]) / 1e9
-    np.testing.assert_allclose(gaps_s, 0.1, atol=1e-6)
+    np.testing.assert_allclose(gaps_s, 0.1, atol=2e-4)
 
 
 # ---------------------------------------------------------------- Hokuyo
