@@ -10,6 +10,18 @@ from estimator.scan import FloatArray
 LEVER_M = 1.0
 
 
+# (x, y, θ) → the lever-scaled coordinates (x, y, θ·LEVER_M) in which directions are compared.
+_SCALE = np.array([1.0, 1.0, LEVER_M])
+
+
+def eigen(info: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """Eigenvalues (ascending) and eigenvectors (columns) of a 3×3 information matrix of
+    (x, y, θ), in the lever-scaled coordinates: one decomposition serves every question below."""
+    info_s = info / _SCALE[:, None] / _SCALE[None, :]
+    lam, vec = np.linalg.eigh(0.5 * (info_s + info_s.T))
+    return lam, vec
+
+
 def covariance_from_information(
     info: FloatArray, noise_scale: float, degenerate_ratio: float, degenerate_sigma_m: float
 ) -> tuple[FloatArray, bool]:
@@ -29,26 +41,32 @@ def covariance_from_information(
     Returns:
         The 3×3 covariance and whether any direction was degenerate.
     """
-    scale = np.array([1.0, 1.0, 1.0 / LEVER_M])
-    info_s = info * scale[:, None] * scale[None, :]
-    lam, vec = np.linalg.eigh(0.5 * (info_s + info_s.T))
-    lam_max = float(lam[-1])
-    weak = lam <= max(lam_max, 1e-12) * degenerate_ratio
+    return covariance_from_eigen(*eigen(info), noise_scale, degenerate_ratio, degenerate_sigma_m)
+
+
+def covariance_from_eigen(
+    lam: FloatArray,
+    vec: FloatArray,
+    noise_scale: float,
+    degenerate_ratio: float,
+    degenerate_sigma_m: float,
+) -> tuple[FloatArray, bool]:
+    """`covariance_from_information` from the information's `eigen` decomposition."""
+    weak = lam <= max(float(lam[-1]), 1e-12) * degenerate_ratio
     var = np.where(weak, degenerate_sigma_m**2, noise_scale**2 / np.maximum(lam, 1e-300))
     cov_s = (vec * var[None, :]) @ vec.T
-    cov = cov_s * scale[:, None] * scale[None, :]
+    cov = cov_s / _SCALE[:, None] / _SCALE[None, :]
     return 0.5 * (cov + cov.T), bool(weak.any())
 
 
-def weak_directions(info: FloatArray, degenerate_ratio: float) -> tuple[FloatArray, FloatArray]:
-    """The directions the information leaves unconstrained, as orthonormal columns (3, k) in
-    the lever-scaled coordinates (x, y, θ·LEVER_M), k = 0 for a well-posed scan, and their
-    information relative to the strongest direction's, (k,)."""
-    scale = np.array([1.0, 1.0, 1.0 / LEVER_M])
-    info_s = info * scale[:, None] * scale[None, :]
-    lam, vec = np.linalg.eigh(0.5 * (info_s + info_s.T))
+def weak_directions(
+    lam: FloatArray, vec: FloatArray, ratio: float
+) -> tuple[FloatArray, FloatArray]:
+    """The directions with information below `ratio` of the strongest's, as orthonormal columns
+    (3, k) in the lever-scaled coordinates, k = 0 for a well-posed scan, and their information
+    relative to the strongest direction's, (k,)."""
     strongest = max(float(lam[-1]), 1e-12)
-    weak = lam <= strongest * degenerate_ratio
+    weak = lam <= strongest * ratio
     return np.asarray(vec[:, weak]), np.asarray(lam[weak] / strongest)
 
 

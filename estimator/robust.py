@@ -18,7 +18,8 @@ import numpy as np
 from estimator.association import consistent_pairs, match_corners, rotation_from_lines
 from estimator.covariance import (
     LEVER_M,
-    covariance_from_information,
+    covariance_from_eigen,
+    eigen,
     rotate_covariance,
     weak_directions,
 )
@@ -272,7 +273,8 @@ class RobustEstimator:
         noise = max(reg.residual_m / prm.range_sigma_m, 1.0)
         x = reg.x
         degenerate = False
-        weak, ratio = weak_directions(reg.info_geometry, prm.weak_ratio)
+        lam, vec = eigen(reg.info_geometry)
+        weak, ratio = weak_directions(lam, vec, prm.weak_ratio)
         if weak.shape[1]:
             degenerate = bool(np.any(ratio <= prm.degenerate_ratio))
             # Weakly seen directions: unseen below `unseen_ratio`, and so is a step along them
@@ -297,8 +299,8 @@ class RobustEstimator:
         if pred.odometry:
             cov = _inverse3(info + pred.info)
         else:
-            cov, _ = covariance_from_information(
-                reg.info_geometry, noise, prm.degenerate_ratio, prm.degenerate_sigma_m
+            cov, _ = covariance_from_eigen(
+                lam, vec, noise, prm.degenerate_ratio, prm.degenerate_sigma_m
             )
             if weak.shape[1]:
                 # ... and, alone, the constant velocity's uncertainty where unseen: its
@@ -317,8 +319,11 @@ class RobustEstimator:
         d_m, a_rad = math.hypot(float(x[0]), float(x[1])), abs(float(x[2]))
         s_m = prm.model_sigma_m + prm.model_sigma_per_m * d_m
         s_rad = prm.model_sigma_rad + prm.model_sigma_per_rad * a_rad
-        cov = cov + np.diag([s_m * s_m, s_m * s_m, s_rad * s_rad])
-        return x, 0.5 * (cov + cov.T), degenerate
+        cov = 0.5 * (cov + cov.T)
+        cov[0, 0] += s_m * s_m
+        cov[1, 1] += s_m * s_m
+        cov[2, 2] += s_rad * s_rad
+        return x, cov, degenerate
 
     def _disagrees(self, reg: Registration, x: FloatArray, pred: Prediction) -> bool:
         """Whether the lidar's own answer and the odometry differ beyond both uncertainties
@@ -708,7 +713,7 @@ FULL_TURN_SHARE = 0.95
 MIN_SPREAD_M = 0.1
 # The odometry scale is learnt over about this many scans' worth (1 / the rate).
 ODOMETRY_SCALE_RATE = 0.05
-_SCALE = np.array([1.0, 1.0, LEVER_M])  # (x, y, θ) → the lever-scaled coordinates
+_SCALE = np.array([1.0, 1.0, LEVER_M])  # (x, y, θ) → the lever-scaled coordinates (covariance.py)
 
 
 def _to_scaled(x: FloatArray) -> FloatArray:
