@@ -12,6 +12,7 @@ Not thread-safe: a producer on another thread hands the estimator a `snapshot()`
 
 from __future__ import annotations
 
+import bisect
 import math
 from collections import Counter
 from dataclasses import dataclass
@@ -103,11 +104,10 @@ class OdometryTrack:
         self.noise = noise if noise is not None else OdometryNoise()
         self.limits = limits if limits is not None else OdometryLimits()
         self._horizon_ns = round(horizon_s * 1e9)
-        self._t = np.zeros(0, dtype=np.int64)
-        self._xyt = np.zeros((0, 3))  # θ unwrapped, so that it interpolates
-        # Appended to in Python lists, turned to arrays only when queried after a change.
-        self._new_t: list[int] = []
-        self._new_xyt: list[tuple[float, float, float]] = []
+        # Plain lists: a scan asks for a few poses, and numpy's cost per call (microseconds)
+        # would be most of the work. θ is unwrapped, so that it interpolates.
+        self._t: list[int] = []
+        self._xyt: list[tuple[float, float, float]] = []
         self._last: tuple[int, float, float, float] | None = None
         self.received = 0
         self.accepted = 0
@@ -128,8 +128,11 @@ class OdometryTrack:
             # Unwrapped: the nearest turn to the last heading, so interpolation never spins.
             theta = self._last[3] + math.remainder(pose.theta_rad - self._last[3], math.tau)
         self._last = (int(stamp_ns), pose.x_m, pose.y_m, theta)
-        self._new_t.append(int(stamp_ns))
-        self._new_xyt.append((pose.x_m, pose.y_m, theta))
+        self._t.append(int(stamp_ns))
+        self._xyt.append((pose.x_m, pose.y_m, theta))
+        if len(self._t) % 64 == 0:  # forget what is past the horizon, now and then
+            old = bisect.bisect_left(self._t, self._t[-1] - self._horizon_ns)
+            del self._t[:old], self._xyt[:old]
         self.accepted += 1
         return None
 
@@ -161,30 +164,17 @@ class OdometryTrack:
 
     def clear(self) -> None:
         """Forget every sample (the counters stay)."""
-        self._t = np.zeros(0, dtype=np.int64)
-        self._xyt = np.zeros((0, 3))
-        self._new_t.clear()
-        self._new_xyt.clear()
+        self._t, self._xyt = [], []
         self._last = None
 
     def snapshot(self) -> OdometryTrack:
         """A copy holding the same samples, for another thread to query."""
-        self._flush()
         out = OdometryTrack(self.mount, self.noise, self.limits)
         out._horizon_ns = self._horizon_ns
-        out._t, out._xyt, out._last = self._t, self._xyt, self._last
+        out._t, out._xyt, out._last = list(self._t), list(self._xyt), self._last
         out.received, out.accepted, out.restarts = self.received, self.accepted, self.restarts
         out.dropped = Counter(self.dropped)
         return out
-
-    def _flush(self) -> None:
-        if self._new_t:
-            t = np.concatenate((self._t, np.array(self._new_t, dtype=np.int64)))
-            xyt = np.concatenate((self._xyt, np.array(self._new_xyt).reshape(-1, 3)))
-            keep = t >= t[-1] - self._horizon_ns
-            self._t, self._xyt = t[keep], xyt[keep]
-            self._new_t.clear()
-            self._new_xyt.clear()
 
     # --- queries -----------------------------------------------------------------------------
 
@@ -194,35 +184,64 @@ class OdometryTrack:
         return self._last[0] if self._last is not None else None
 
     def __len__(self) -> int:
-        self._flush()
-        return int(self._t.shape[0])
+        return len(self._t)
+
+    def samples(self) -> tuple[np.ndarray, FloatArray]:
+        """The samples kept: stamps (n,) in ns and poses (n, 3; θ unwrapped)."""
+        return np.array(self._t, dtype=np.int64), np.array(self._xyt).reshape(-1, 3)
+
+    def _span(self, lo_ns: int, hi_ns: int) -> tuple[int, int] | None:
+        """Indices [i, j] of the samples that bracket [lo, hi], or None if not covered: before
+        the oldest sample, more than `extrapolate_s` past the newest, or across a gap longer
+        than `max_gap_s` (a query at a sample's own stamp needs no interpolation)."""
+        t, lim = self._t, self.limits
+        n = len(t)
+        if n < 2 or lo_ns < t[0] or hi_ns > t[-1] + lim.extrapolate_s * 1e9:
+            return None
+        i = min(max(bisect.bisect_right(t, lo_ns) - 1, 0), n - 2)
+        j = min(max(bisect.bisect_left(t, hi_ns), i + 1), n - 1)
+        gap_ns = lim.max_gap_s * 1e9
+        for k in range(i, j):
+            if t[k + 1] - t[k] > gap_ns and not (lo_ns == hi_ns and lo_ns in (t[k], t[k + 1])):
+                return None
+        return i, j
+
+    def _base_pose_at(self, stamp_ns: int) -> tuple[float, float, float] | None:
+        """The base's pose (θ unwrapped) at one stamp, or None if not covered."""
+        span = self._span(stamp_ns, stamp_ns)
+        if span is None:
+            return None
+        k = span[0]
+        t0, t1 = self._t[k], self._t[k + 1]
+        u = (stamp_ns - t0) / (t1 - t0)
+        (x0, y0, h0), (x1, y1, h1) = self._xyt[k], self._xyt[k + 1]
+        return (x0 + u * (x1 - x0), y0 + u * (y1 - y0), h0 + u * (h1 - h0))
 
     def base_poses_at(self, stamps_ns: np.ndarray) -> FloatArray | None:
         """The base's poses (n, 3; θ unwrapped) at each stamp, or None if any stamp is not
-        covered: before the oldest sample, in a gap longer than `max_gap_s`, or more than
-        `extrapolate_s` past the newest."""
-        self._flush()
-        t, xyt = self._t, self._xyt
+        covered (see `_span`)."""
         q = np.asarray(stamps_ns, dtype=np.int64)
-        if t.shape[0] < 2 or q.size == 0:
+        if q.size == 0:
             return None
-        lim = self.limits
-        if q.min() < t[0] or q.max() > t[-1] + lim.extrapolate_s * 1e9:
+        span = self._span(int(q.min()), int(q.max()))
+        if span is None:
             return None
-        k = np.clip(np.searchsorted(t, q, side="right") - 1, 0, t.shape[0] - 2)
-        span = (t[k + 1] - t[k]).astype(np.float64)
-        u = (q - t[k]).astype(np.float64) / span
-        # Inside a long gap nothing is known; at a sample's own stamp everything is.
-        if np.any((span > lim.max_gap_s * 1e9) & (u != 0.0) & (u != 1.0)):
-            return None
+        i, j = span
+        t = np.array(self._t[i : j + 1], dtype=np.float64)
+        xyt = np.array(self._xyt[i : j + 1])
+        qf = q.astype(np.float64)
+        # Linear in each piece, extended past the newest sample by its last piece.
+        k = np.minimum(np.searchsorted(t, qf, side="right") - 1, t.shape[0] - 2)
+        k = np.maximum(k, 0)
+        u = (qf - t[k]) / (t[k + 1] - t[k])
         return np.asarray(xyt[k] + u[:, None] * (xyt[k + 1] - xyt[k]))
 
     def laser_between(self, t0_ns: int, t1_ns: int) -> Pose2 | None:
         """The laser's motion from t₀ to t₁, in its frame at t₀, or None if not covered."""
-        poses = self.base_poses_at(np.array([t0_ns, t1_ns]))
-        if poses is None:
+        p0, p1 = self._base_pose_at(int(t0_ns)), self._base_pose_at(int(t1_ns))
+        if p0 is None or p1 is None:
             return None
-        (x0, y0, th0), (x1, y1, th1) = poses.tolist()
+        (x0, y0, th0), (x1, y1, th1) = p0, p1
         c, s = math.cos(th0), math.sin(th0)
         dx, dy = x1 - x0, y1 - y0
         # Unwrapped θ keeps a full turn a full turn; `Pose2` wraps it (a scan never turns 180°).
@@ -232,22 +251,48 @@ class OdometryTrack:
 
     def laser_motion_during(self, stamp_ns: int, offsets_s: FloatArray) -> FloatArray | None:
         """The laser's pose at each beam time `stamp + offset` in its frame at the stamp:
-        (n, 3) of x, y, θ, or None if not covered. For the deskew."""
-        q = np.concatenate(([stamp_ns], stamp_ns + np.round(offsets_s * 1e9).astype(np.int64)))
-        poses = self.base_poses_at(q)
-        if poses is None:
+        (n, 3) of x, y, θ, or None if not covered. For the deskew.
+
+        The few samples around the sweep are moved into the laser's frame at the stamp (plain
+        floats), then interpolated at the beams' times: three numpy calls for any beam count.
+        """
+        lo = stamp_ns + round(float(offsets_s.min()) * 1e9)
+        hi = stamp_ns + round(float(offsets_s.max()) * 1e9)
+        span = self._span(min(lo, stamp_ns), max(hi, stamp_ns))
+        origin = self._base_pose_at(stamp_ns)
+        if span is None or origin is None:
             return None
-        x0, y0, th0 = poses[0].tolist()
-        c, s = math.cos(th0), math.sin(th0)
-        dx, dy, dth = poses[1:, 0] - x0, poses[1:, 1] - y0, poses[1:, 2] - th0
-        bx, by = c * dx + s * dy, -s * dx + c * dy  # the base's motion in its frame at the stamp
-        # Laser = mount⁻¹ ∘ base ∘ mount: p_l = R(−m)(b + R(dθ) m_t − m_t).
+        x0, y0, th0 = origin
+        c0, s0 = math.cos(th0), math.sin(th0)
         m = self.mount
         cm, sm = math.cos(m.theta_rad), math.sin(m.theta_rad)
-        cd, sd = np.cos(dth), np.sin(dth)
-        px = bx + cd * m.x_m - sd * m.y_m - m.x_m
-        py = by + sd * m.x_m + cd * m.y_m - m.y_m
-        return np.column_stack((cm * px + sm * py, -sm * px + cm * py, dth))
+        rel_s, xs, ys, ths = [], [], [], []
+        i, j = span
+        for k in range(i, j + 1):
+            x, y, th = self._xyt[k]
+            dx, dy, dth = x - x0, y - y0, th - th0
+            bx, by = c0 * dx + s0 * dy, -s0 * dx + c0 * dy  # the base, in its frame at the stamp
+            # Laser = mount⁻¹ ∘ base ∘ mount: p_l = R(−m)(b + R(dθ) m_t − m_t).
+            cd, sd = math.cos(dth), math.sin(dth)
+            px = bx + cd * m.x_m - sd * m.y_m - m.x_m
+            py = by + sd * m.x_m + cd * m.y_m - m.y_m
+            rel_s.append((self._t[k] - stamp_ns) * 1e-9)
+            xs.append(cm * px + sm * py)
+            ys.append(-sm * px + cm * py)
+            ths.append(dth)
+        end_s = (hi - stamp_ns) * 1e-9
+        if end_s > rel_s[-1]:  # past the newest sample: its last piece, extended
+            u = (end_s - rel_s[-2]) / (rel_s[-1] - rel_s[-2])
+            for v in (xs, ys, ths):
+                v.append(v[-2] + u * (v[-1] - v[-2]))
+            rel_s.append(end_s)
+        return np.column_stack(
+            (
+                np.interp(offsets_s, rel_s, xs),
+                np.interp(offsets_s, rel_s, ys),
+                np.interp(offsets_s, rel_s, ths),
+            )
+        )
 
     def covariance(self, increment: Pose2) -> FloatArray:
         """The noise model's covariance of a laser increment (rotation-invariant model: the

@@ -330,17 +330,21 @@ class RobustEstimator:
         (χ² of their difference over the directions the scan sees)."""
         prm = self.params
         assert pred.x_kf is not None
-        h = reg.info_geometry
+        lam, vec = eigen(reg.info_geometry)
+        seen = lam > max(float(lam[-1]), 1e-12) * prm.degenerate_ratio
+        v, lam_s = vec[:, seen], lam[seen]  # the seen directions, lever-scaled
         noise = max(reg.residual_m / prm.range_sigma_m, 1.0)
-        h_pinv = np.linalg.pinv(h, rcond=prm.degenerate_ratio, hermitian=True)
         e = x - pred.x_kf
         e[2] = math.remainder(float(e[2]), math.tau)
-        # The lidar-only optimum: at the fused one, H (x − x_lidar) = −P (x − x_pred).
-        d = e + h_pinv @ (pred.info @ e)
-        s = noise * noise * h_pinv + pred.cov
-        seen = h @ h_pinv  # projector onto the seen directions
-        d = seen @ d
-        chi2 = float(d @ np.linalg.pinv(seen @ s @ seen.T, hermitian=True) @ d)
+        # In the seen directions u = Vᵀ S⁻¹ (S: the lever scaling), H is diag(λ): the lidar-only
+        # optimum lies H⁻¹ P e beyond the fused one (H (x − x_lidar) = −P (x − x_pred)).
+        scale = _SCALE
+        p_u = pred.info / scale[:, None] / scale[None, :]  # P in the scaled coordinates
+        e_u = e * scale
+        d = v.T @ e_u + (v.T @ (p_u @ e_u)) / lam_s
+        cov_u = pred.cov * scale[:, None] * scale[None, :]
+        s_k = np.diag(noise * noise / lam_s) + v.T @ cov_u @ v
+        chi2 = float(d @ np.linalg.solve(s_k, d))
         return chi2 > prm.odometry_gate_chi2
 
     def _settle(
