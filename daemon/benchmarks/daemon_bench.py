@@ -119,12 +119,14 @@ def instrumented_fake(model: str, rate_hz: float, beams: int) -> Any:
                 self._marks.append((bytes(data), int(scan.index)))
             return chunks
 
-        def send(self, data: bytes, *, lossless: bool = False) -> None:
+        def send(
+            self, data: bytes, *, lossless: bool = False, wait_s: float | None = None
+        ) -> None:
             # stamped just before the write: a reader on the other core may decode the bytes
             # before a stamp taken after os.write returns, and a negative latency would make
             # the pose-to-revolution matching below pick the wrong revolution
             sent_ns = time.time_ns()
-            super().send(data, lossless=lossless)
+            super().send(data, lossless=lossless, wait_s=wait_s)
             # Marks in order, each after the previous one: two revolutions may end in the same
             # bytes (beams without returns carry only their angle), and must not both match.
             at = 0
