@@ -33,12 +33,3 @@ def deskew(
     return np.column_stack(
         (c * xy[:, 0] - s * xy[:, 1] + vx * tau, s * xy[:, 0] + c * xy[:, 1] + vy * tau)
     )
-
-
-def deskew_motion(xy: FloatArray, motion: FloatArray) -> FloatArray:
-    """Move each point by the laser's own pose at its beam's time, (n, 3) of x, y, θ in the
-    frame at the stamp (from wheel odometry: exact, not first order in τ)."""
-    c, s = np.cos(motion[:, 2]), np.sin(motion[:, 2])
-    return np.column_stack(
-        (c * xy[:, 0] - s * xy[:, 1] + motion[:, 0], s * xy[:, 0] + c * xy[:, 1] + motion[:, 1])
-    )

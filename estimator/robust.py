@@ -23,7 +23,7 @@ from estimator.covariance import (
     rotate_covariance,
     weak_directions,
 )
-from estimator.deskew import deskew, deskew_motion
+from estimator.deskew import deskew
 from estimator.features import Features, extract, refit
 from estimator.keyframe import Keyframe, needs_new_keyframe
 from estimator.motion import ConstantVelocity
@@ -153,7 +153,7 @@ class RobustEstimator:
             beam_motion = beam_motion * self._odometry_scale
             velocity = _mean_velocity(beam_motion, tau)
         # Extract lines and corners.
-        feats = extract(self._deskewed(raw, tau, velocity, beam_motion), angles, spacing, prm)
+        feats = extract(self._deskewed(raw, tau, velocity), angles, spacing, prm)
         if not _usable(feats, prm.min_points):
             return self._coast(scan, pred, t0)
         kf = self._keyframe
@@ -430,16 +430,12 @@ class RobustEstimator:
         self._rel_cov = np.zeros((3, 3))
 
     def _deskewed(
-        self,
-        raw: FloatArray,
-        tau: FloatArray | None,
-        velocity: tuple[float, float, float],
-        beam_motion: FloatArray | None,
+        self, raw: FloatArray, tau: FloatArray | None, velocity: tuple[float, float, float]
     ) -> FloatArray:
-        """The points in the frame at the stamp: moved by the odometry's motion at each beam's
-        time where it has it, else by the constant velocity."""
-        if beam_motion is not None:
-            return deskew_motion(raw, beam_motion)
+        """The points in the frame at the stamp, moved by `velocity` at each beam's time: the
+        wheels' velocity over this very sweep where they cover it (a fit, not each beam's own
+        interpolated pose: the samples' random walk would bend every scan a little
+        differently), else the constant velocity."""
         return raw if tau is None else deskew(raw, tau, velocity)
 
     # --- steps -------------------------------------------------------------------------------
