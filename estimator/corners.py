@@ -46,11 +46,22 @@ def intersect(
 ) -> FloatArray:
     """Crossing points of line pairs in normal form (rows); parallel pairs give inf/NaN."""
     c1, s1, c2, s2 = np.cos(alpha1_rad), np.sin(alpha1_rad), np.cos(alpha2_rad), np.sin(alpha2_rad)
-    det = c1 * s2 - s1 * c2
     with np.errstate(divide="ignore", invalid="ignore"):
-        x = (rho1_m * s2 - rho2_m * s1) / det
-        y = (c1 * rho2_m - c2 * rho1_m) / det
+        x, y = _crossing(c1, s1, rho1_m, c2, s2, rho2_m, 1.0 / (c1 * s2 - s1 * c2))
     return np.column_stack((x, y))
+
+
+def _crossing(
+    c1: FloatArray,
+    s1: FloatArray,
+    rho1_m: FloatArray,
+    c2: FloatArray,
+    s2: FloatArray,
+    rho2_m: FloatArray,
+    inv_det: FloatArray,
+) -> tuple[FloatArray, FloatArray]:
+    """Where x·cos α + y·sin α = ρ holds for both lines (Cramer's rule, 1/det given)."""
+    return (rho1_m * s2 - rho2_m * s1) * inv_det, (c1 * rho2_m - c2 * rho1_m) * inv_det
 
 
 def find_corners(
@@ -87,8 +98,7 @@ def find_corners(
         return Corners.empty()
     r1, r2 = lines.rho_m[first], lines.rho_m[second]
     inv_det = 1.0 / np.where(ok, det, 1.0)  # near-parallel pairs are already rejected
-    x = (r1 * s2 - r2 * s1) * inv_det
-    y = (c1 * r2 - c2 * r1) * inv_det
+    x, y = _crossing(c1, s1, r1, c2, s2, r2, inv_det)
     last, nxt = lines.last_xy[first], lines.first_xy[second]
     ok &= np.hypot(x - last[:, 0], y - last[:, 1]) <= max_gap_m
     ok &= np.hypot(x - nxt[:, 0], y - nxt[:, 1]) <= max_gap_m

@@ -132,16 +132,21 @@ class RobustEstimator:
         `odometry`, the robot's wheel odometry, is fused where it covers the scan's time:
         its increment since the keyframe is a term of the solve weighed by its noise model,
         its motion during the sweep deskews the beams, and where it and the lidar disagree
-        beyond both uncertainties the lidar is rejected for this scan.
+        beyond both uncertainties the lidar is settled or rejected for this scan (`_settle`).
         """
-        t0 = time.perf_counter()
+        started = time.perf_counter()
+        estimate = self._update(scan, odometry)
+        return dataclasses.replace(estimate, compute_s=time.perf_counter() - started)
+
+    def _update(self, scan: Scan, odometry: OdometryTrack | None) -> PoseEstimate:
+        """`update`, the steps in order, untimed."""
         prm = self.params
         last_stamp_ns, self._stamp_ns = self._stamp_ns, scan.stamp_ns
         pred = self._predict(scan.stamp_ns, last_stamp_ns, odometry)
         # Preprocess: the valid points, deskewed into the frame at the stamp.
         raw, angles, tau, spacing = self._points(scan)
         if raw.shape[0] < prm.min_points:
-            return self._coast(scan, pred, t0)
+            return self._coast(scan, pred)
         beam_motion = (
             odometry.laser_motion_during(scan.stamp_ns, tau)
             if pred.odometry and odometry is not None and tau is not None
@@ -155,11 +160,11 @@ class RobustEstimator:
         # Extract lines and corners.
         feats = extract(self._deskewed(raw, tau, velocity), angles, spacing, prm)
         if not _usable(feats, prm.min_points):
-            return self._coast(scan, pred, t0)
+            return self._coast(scan, pred)
         kf = self._keyframe
         if kf is None or pred.x_kf is None:
             self._new_keyframe(pred.pose, feats, scan.stamp_ns, self._cov)
-            return self._accept(scan, pred, pred.pose, np.zeros((3, 3)), feats, None, 0.0, t0)
+            return self._accept(scan, pred, pred.pose, np.zeros((3, 3)), feats, None, 0.0)
         x_pred = pred.x_kf
         # Match corners with the keyframe's, keeping the rigidly consistent set.
         x_start = _vec(kf.pose.between(pred.start))
@@ -182,7 +187,7 @@ class RobustEstimator:
         if reg.matched < prm.min_points or not np.all(np.isfinite(reg.info_geometry)):
             # Lost: re-anchor on this scan at the predicted pose, so that tracking resumes.
             self._new_keyframe(pred.pose, feats, scan.stamp_ns, self._pose_cov(kf, pred))
-            return self._coast(scan, pred, t0, keyframe_made=True)
+            return self._coast(scan, pred, keyframe_made=True)
         # What the scan saw: the solve, with directions it cannot see from the prediction alone.
         x, cov_rel, degenerate = self._constrained(reg, pred)
         rejected = self._implausible(x, kf, scan.stamp_ns)
@@ -222,7 +227,6 @@ class RobustEstimator:
             feats,
             matched,
             reg.residual_m,
-            t0,
             degenerate=degenerate,
             rejected=rejected,
         )
@@ -559,14 +563,13 @@ class RobustEstimator:
         feats: Features,
         matched: np.ndarray | None,
         residual_m: float,
-        t0: float,
         *,
         degenerate: bool = False,
         rejected: bool = False,
     ) -> PoseEstimate:
         """Take `pose` as this scan's: move the motion model on and report."""
         if not (pose.is_finite() and np.all(np.isfinite(cov))):
-            return self._coast(scan, pred, t0)
+            return self._coast(scan, pred)
         step = self._pose.between(pose)
         if pred.odometry and not rejected and not degenerate:
             self._learn_odometry_scale(step, pred.motion)
@@ -591,14 +594,11 @@ class RobustEstimator:
             degenerate=degenerate,
             updated=True,
             corners=corners,
-            compute_s=time.perf_counter() - t0,
             odometry_fused=pred.odometry,
             lidar_rejected=rejected,
         )
 
-    def _coast(
-        self, scan: Scan, pred: Prediction, t0: float, *, keyframe_made: bool = False
-    ) -> PoseEstimate:
+    def _coast(self, scan: Scan, pred: Prediction, *, keyframe_made: bool = False) -> PoseEstimate:
         """A scan that cannot be used: take the prediction (the odometry's, when there is
         one), say so, and grow the covariance."""
         prm = self.params
@@ -630,7 +630,6 @@ class RobustEstimator:
             covariance=cov,
             degenerate=True,
             updated=False,
-            compute_s=time.perf_counter() - t0,
             odometry_fused=pred.odometry,
         )
 

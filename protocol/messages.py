@@ -63,7 +63,7 @@ class Pose(Message, frozen=True, kw_only=True, tag="pose"):
         omega: yaw rate, rad/s.
         covariance: 3×3 covariance of (x, y, theta), row-major, odom axes.
         corners_seen: corners found in the scan.
-        corners_matched: corners associated with the previous scan.
+        corners_matched: corners associated with the keyframe's (the reference scan).
         residual_m: RMS residual of the estimator's solve, m.
         degenerate: some direction of the motion was unconstrained by the geometry.
         updated: the scan was used; False means the pose is predicted only.
@@ -104,7 +104,7 @@ class Corner(msgspec.Struct, frozen=True, kw_only=True):
         x: m, laser frame.
         y: m, laser frame.
         angle: the angle between the two lines, rad, in (0, π/2].
-        matched: associated with a corner of the previous scan.
+        matched: associated with a corner of the keyframe (the reference scan).
     """
 
     x: float
