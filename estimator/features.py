@@ -6,8 +6,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from estimator.association import LineIndex
 from estimator.corners import Corners, find_corners
+from estimator.line_index import LineIndex
 from estimator.lines import Lines, fit_lines
 from estimator.params import RobustParams
 from estimator.scan import FloatArray

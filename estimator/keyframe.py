@@ -9,8 +9,8 @@ from __future__ import annotations
 
 import math
 
-from estimator.association import LineIndex
 from estimator.features import Features
+from estimator.line_index import LineIndex
 from estimator.params import RobustParams
 from estimator.types import Pose2
 

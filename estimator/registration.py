@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from estimator.association import (
+from estimator.line_index import (
     COL_J,
     COL_NX,
     COL_NY,

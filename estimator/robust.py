@@ -15,7 +15,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from estimator.association import consistent_pairs, match_corners, rotation_from_lines
 from estimator.covariance import (
     LEVER_M,
     covariance_from_eigen,
@@ -26,6 +25,7 @@ from estimator.covariance import (
 from estimator.deskew import deskew
 from estimator.features import Features, extract, refit
 from estimator.keyframe import Keyframe, needs_new_keyframe
+from estimator.matching import consistent_pairs, match_corners, rotation_from_lines
 from estimator.motion import ConstantVelocity
 from estimator.odometry import OdometryTrack
 from estimator.params import RobustParams

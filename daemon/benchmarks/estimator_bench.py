@@ -109,7 +109,7 @@ STAGES = (
     ("estimator/robust.py", "_match_corners", "corner matching and RANSAC"),
     ("estimator/robust.py", "_starts", "starts: rotation vote, corner fit"),
     ("estimator/robust.py", "_register", "point-to-line registration"),
-    ("estimator/association.py", "lookup", "  of which the projective lookup"),
+    ("estimator/line_index.py", "lookup", "  of which the projective lookup"),
     ("estimator/features.py", "index", "keyframe index build"),
     ("estimator/covariance.py", "covariance_from_information", "covariance"),
     ("estimator/robust.py", "_accept", "the estimate's message"),

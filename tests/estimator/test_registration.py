@@ -10,7 +10,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from synthetic_scenes import cast, room
 
-from estimator.association import (
+from estimator.corners import find_corners, intersect
+from estimator.features import extract
+from estimator.line_index import (
     COL_NX,
     COL_NY,
     COL_RHO,
@@ -18,11 +20,9 @@ from estimator.association import (
     COL_W2,
     LineIndex,
     local_normals,
-    rotation_from_lines,
 )
-from estimator.corners import find_corners, intersect
-from estimator.features import extract
 from estimator.lines import Lines, fit_lines
+from estimator.matching import rotation_from_lines
 from estimator.params import RobustParams
 from estimator.registration import CornerTerms
 from estimator.types import Pose2

@@ -9,9 +9,9 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from estimator.association import consistent_pairs, rotation_from_lines
 from estimator.covariance import covariance_from_information
 from estimator.lines import fit_lines
+from estimator.matching import consistent_pairs, rotation_from_lines
 from estimator.solve import apply, rigid_from_two_pairs, solve3, weighted_kabsch
 
 transforms = st.tuples(

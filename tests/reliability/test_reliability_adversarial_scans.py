@@ -183,7 +183,7 @@ def test_fast_replay_stamps_one_nanosecond_apart() -> None:
 
     What the RPLIDAR assembler stamps when several revolutions arrive in one read (a fast replay,
     a reader that fell behind). Found by the soak: an earlier robust estimator ended such runs in
-    an IndexError in association.LineIndex.build (the worker survived it, the scan was lost).
+    an IndexError in line_index.LineIndex.build (the worker survived it, the scan was lost).
     """
     from drivers.fake.stream import default_simulator
 
