@@ -94,6 +94,22 @@ class TestFlaser:
         (instant,) = iter_log(path)
         assert instant.scan.time_offsets_s is None
 
+    def test_the_stamp_sits_where_it_is_told(self, tmp_path: Path) -> None:
+        """`stamp`: at the first beam the offsets run 0 → sweep, at the last −sweep → 0, and at
+        the centre (CARMEN's SICK logs) about zero; the spacing is the same."""
+        path = tmp_path / "log.clf"
+        path.write_text(flaser([2.0] * 180, (0, 0, 0), 1.0))
+        at = {
+            where: next(iter_log(path, sweep_s=0.1, stamp=where)).scan.time_offsets_s
+            for where in ("first", "centre", "last")
+        }
+        first, centre, last = at["first"], at["centre"], at["last"]
+        assert first is not None and centre is not None and last is not None
+        assert first[0] == 0.0 and first[-1] == pytest.approx(0.1 * 179 / 180)
+        assert last[-1] == 0.0 and last[0] == pytest.approx(-0.1 * 179 / 180)
+        assert centre.mean() == pytest.approx(0.0, abs=1e-12)
+        assert np.diff(first) == pytest.approx(np.diff(last))
+
     def test_interlaced_beams_are_the_simulated_sensors(self) -> None:
         """With --interlace, each beam's time is the one the simulator gives an interlaced SICK
         (up to the centring): the reader and the fake share one model of the mirror."""
