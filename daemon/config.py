@@ -267,6 +267,25 @@ def load_config(path: str | Path | None) -> Config:
     return parse_config(text, str(file), file.parent)
 
 
+def check_paths(config: Config) -> None:
+    """The files and folders the configuration names exist: what `lidarloc run` checks before it
+    starts (decoding alone does not, so that `--print-config` works anywhere).
+
+    `lidar.port` is not checked: a missing device is not a configuration error (the daemon waits
+    for it, status says no_device). The files a Zenoh `config_file` names are checked with it
+    (`daemon.zenoh_session.session_config`).
+
+    Raises:
+        ConfigError: one line naming the missing path.
+    """
+    if config.zenoh.config_file and not Path(config.zenoh.config_file).is_file():
+        raise ConfigError(f"zenoh.config_file {config.zenoh.config_file} does not exist")
+    if config.lidar.model == "sim" and config.sim.link:
+        folder = Path(config.sim.link).parent
+        if not folder.is_dir():
+            raise ConfigError(f"sim.link {config.sim.link}: folder {folder} does not exist")
+
+
 def _one_line(exc: Exception) -> str:
     return " ".join(str(exc).split())
 
@@ -308,6 +327,7 @@ __all__ = [
     "RobotConfig",
     "SimConfig",
     "ZenohConfig",
+    "check_paths",
     "load_config",
     "odometry_key",
     "odometry_source",

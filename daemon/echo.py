@@ -2,7 +2,10 @@
 
 A Zenoh client on loopback (no scouting) subscribes to KEYEXPR (default: every robot's lidarloc
 keys) and prints one JSON object per line: {"key": ..., "encoding": ..., "message": {...}},
-decoding JSON and MessagePack alike. With `--liveliness` it prints token changes instead.
+decoding JSON and MessagePack alike. With `--liveliness` it prints token changes instead,
+{"key": ..., "alive": true} when a daemon appears (or is already there) and "alive": false when
+it goes. Started before the daemon, it waits for it: the client retries the endpoint until it
+answers, for ever unless `--timeout` says how long.
 """
 
 from __future__ import annotations
@@ -12,6 +15,7 @@ import sys
 
 DEFAULT_KEYEXPR = "robots/*/lidarloc/**"
 DEFAULT_CONNECT = "tcp/127.0.0.1:7447"
+RETRY_S = 0.5  # between attempts to reach a daemon that is not up yet
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -37,14 +41,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--liveliness",
         action="store_true",
-        help="print liveliness tokens (ALIVE/GONE) instead of samples",
+        help='print liveliness changes instead of samples: {"key": ..., "alive": true|false}',
     )
     parser.add_argument(
         "--timeout",
         type=float,
         default=0.0,
         metavar="S",
-        help="exit with status 1 if nothing arrived within S seconds",
+        help="exit with status 1 if nothing arrived within S seconds, waiting for the daemon "
+        "included (default 0: wait for ever)",
     )
 
 
@@ -59,7 +64,7 @@ def run(args: argparse.Namespace) -> int:
     import msgspec
     import zenoh
 
-    from daemon.zenoh_session import loopback_defaults
+    from daemon.zenoh_session import error_text, loopback_defaults
     from protocol.codec import Codec, CodecError, mime_of, to_builtins
 
     endpoints = args.connect or [DEFAULT_CONNECT]
@@ -96,13 +101,28 @@ def run(args: argparse.Namespace) -> int:
         with contextlib.suppress(queue.Full):  # the terminal cannot keep up: drop, never block
             lines.put_nowait(json.dumps(line, separators=(",", ":")))
 
-    try:
-        session = zenoh.open(config)
-    except zenoh.ZError as exc:
-        print(f"lidarloc echo: cannot connect to {', '.join(endpoints)}: {exc}", file=sys.stderr)
-        return 1
-    printed = 0
     deadline_s = time.monotonic() + args.timeout if args.timeout > 0 else None
+    where = ", ".join(endpoints)
+    session: zenoh.Session | None = None
+    waiting_said = False
+    while session is None:
+        try:
+            session = zenoh.open(config)
+        except zenoh.ZError as exc:
+            # A client cannot start before its daemon or router listens: retry until it does.
+            if deadline_s is not None and time.monotonic() + RETRY_S > deadline_s:
+                print(
+                    f"lidarloc echo: nothing at {where} within {args.timeout:g} s: "
+                    f"{error_text(exc)}",
+                    file=sys.stderr,
+                )
+                return 1
+            if deadline_s is None and not waiting_said:
+                print(f"lidarloc echo: waiting for a daemon at {where}", file=sys.stderr)
+                waiting_said = True
+            if stop.wait(RETRY_S):
+                return 0
+    printed = 0
     try:
         if args.liveliness:
             sub = session.liveliness().declare_subscriber(args.keyexpr, on_sample, history=True)

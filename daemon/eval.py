@@ -1,10 +1,13 @@
-"""`lidarloc eval LOG --relations FILE`: run the estimator over a recorded log and score it.
+"""`lidarloc eval LOG [--relations FILE] [--out FILE]`: run the estimator over a recorded log,
+score it against the relations and/or write its trajectory.
 
 Scans are processed in the file's order (the order of acquisition), without the log's wheel
 odometry unless `--odometry` asks to fuse it; `--every N` keeps one scan in N (a slower scanner,
 larger motion between scans). The laser-frame trajectory is scored
 with the relations metric on local (|t2 − t1| ≤ 5 s) and on all relations. The log's raw wheel
-odometry is scored on the same relations for comparison.
+odometry is scored on the same relations for comparison. Relations that do not fall on the
+log's scans (another log's relations) are an error, not a row of zeros: at least
+`MIN_RELATIONS_ON_LOG` of those within the part of the log read must name two of its scans.
 """
 
 from __future__ import annotations
@@ -19,11 +22,16 @@ from pathlib import Path
 from typing import Any
 
 EX_CONFIG = 78
+# The share of the relations (within the time span of the scans read) whose two stamps must be
+# scans of the log: a log's own relations all are; another log's hardly any.
+MIN_RELATIONS_ON_LOG = 0.5
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("log", type=Path, help="CARMEN log (FLASER or ROBOTLASER1; .gz accepted)")
-    parser.add_argument("--relations", type=Path, required=True, help="ground-truth relations file")
+    parser.add_argument(
+        "--relations", type=Path, help="ground-truth relations file: score the trajectory"
+    )
     parser.add_argument("--mode", choices=("robust", "paper"), default="robust")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     parser.add_argument("--out", type=Path, help="write the trajectory, one `t x y theta` per scan")
@@ -80,8 +88,15 @@ def run(args: argparse.Namespace) -> int:
     if args.interlace > 1 and args.sweep_s == 0.0:
         print("lidarloc eval: --interlace needs the sweep time (--sweep-s)", file=sys.stderr)
         return 2
+    if args.relations is None and args.out is None:
+        print(
+            "lidarloc eval: nothing to do: give --relations FILE to score the log against its "
+            "ground truth, and/or --out FILE to write its trajectory",
+            file=sys.stderr,
+        )
+        return 2
     try:
-        relations = read_relations(args.relations)
+        relations = read_relations(args.relations) if args.relations is not None else None
         header_offset = read_laser_offset(args.log)
     except (OSError, LogError) as exc:
         print(f"lidarloc eval: {exc}", file=sys.stderr)
@@ -91,6 +106,7 @@ def run(args: argparse.Namespace) -> int:
     track: OdometryTrack | None = None
     clock = _MonotonicClock()
     stamps: list[float] = []
+    log_stamps: list[float] = []  # of every scan read, those --every skips too
     poses: list[tuple[float, float, float]] = []
     odom_laser: list[tuple[float, float, float]] = []
     times_s: list[float] = []
@@ -99,6 +115,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         scans = iter_log(args.log, sweep_s=args.sweep_s, interlace=args.interlace, stamp=args.stamp)
         for k, item in enumerate(scans):
+            log_stamps.append(item.stamp_s)
             if k % args.every:
                 continue
             offset = item.laser_offset or header_offset or Pose2()
@@ -142,8 +159,16 @@ def run(args: argparse.Namespace) -> int:
     if not np.all(np.isfinite(poses_a)):
         print("lidarloc eval: the estimator produced a non-finite pose", file=sys.stderr)
         return 1
-    local, every, missing = score(stamps_a, poses_a, relations)
-    odo_local, odo_all, _ = score(stamps_a, np.array(odom_laser), relations)
+    if args.out:
+        with args.out.open("w") as f:
+            f.write("# t x y theta  (laser frame, odom = laser at the first scan)\n")
+            for t, (x, y, th) in zip(stamps, poses, strict=True):
+                f.write(f"{t:.6f} {x:.6f} {y:.6f} {th:.6f}\n")
+    if relations is not None:
+        mismatch = _relations_off_the_log(np.array(log_stamps), relations)
+        if mismatch:
+            print(f"lidarloc eval: {args.relations}: {mismatch}", file=sys.stderr)
+            return 1
     times_ms = np.array(times_s) * 1e3
 
     def block(s: RelationScore) -> dict[str, Any]:
@@ -172,21 +197,53 @@ def run(args: argparse.Namespace) -> int:
             "p99": round(float(np.percentile(times_ms, 99)), 4),
             "mean": round(float(np.mean(times_ms)), 4),
         },
-        "local": block(local),
-        "all": block(every),
-        "missing_relations": missing,
-        "odometry": {"local": block(odo_local), "all": block(odo_all)},
     }
+    if relations is not None:
+        local, every, missing = score(stamps_a, poses_a, relations)
+        odo_local, odo_all, _ = score(stamps_a, np.array(odom_laser), relations)
+        result |= {
+            "local": block(local),
+            "all": block(every),
+            "missing_relations": missing,
+            "odometry": {"local": block(odo_local), "all": block(odo_all)},
+        }
     if args.out:
-        with args.out.open("w") as f:
-            f.write("# t x y theta  (laser frame, odom = laser at the first scan)\n")
-            for t, (x, y, th) in zip(stamps, poses, strict=True):
-                f.write(f"{t:.6f} {x:.6f} {y:.6f} {th:.6f}\n")
+        result["out"] = str(args.out)
     if args.json:
         print(json.dumps(result))
     else:
         print(_table(result))
     return 0
+
+
+def _relations_off_the_log(log_stamps_s: Any, relations: Any) -> str:
+    """Why the relations are not this log's, or "" if they are.
+
+    Only relations within the time span of the scans read count (`--max-scans` reads a part);
+    of those, at least MIN_RELATIONS_ON_LOG must have both stamps on scans of the log.
+    """
+    from estimator.metrics import lookup_indices
+
+    first_s, last_s = float(log_stamps_s.min()), float(log_stamps_s.max())
+    t1, t2 = relations[:, 0], relations[:, 1]
+    inside = (t1 >= first_s) & (t1 <= last_s) & (t2 >= first_s) & (t2 <= last_s)
+    n_inside = int(inside.sum())
+    if n_inside == 0:
+        return (
+            f"none of its {len(relations)} relations falls within the log's scans "
+            f"({first_s:.3f}–{last_s:.3f} s): are they this log's relations?"
+        )
+    on = (lookup_indices(log_stamps_s, t1[inside]) >= 0) & (
+        lookup_indices(log_stamps_s, t2[inside]) >= 0
+    )
+    n_on = int(on.sum())
+    if n_on < MIN_RELATIONS_ON_LOG * n_inside:
+        return (
+            f"only {n_on} of its {n_inside} relations within the log's time span name two of "
+            f"its scans (at least {MIN_RELATIONS_ON_LOG:.0%} should): are they this log's "
+            "relations?"
+        )
+    return ""
 
 
 def _stat(s: Any) -> dict[str, float]:
@@ -205,6 +262,10 @@ def _table(r: dict[str, Any]) -> str:
         f"p99 {r['time_ms']['p99']:.3f} ms",
         f"{'relations':<22}{'n':>6}  {'trans (m) mean ± std':>22}  {'rot (deg) mean ± std':>22}",
     ]
+    if "local" not in r:
+        lines.pop()  # no relations: no score table
+        lines.append(f"trajectory written to {r['out']}")
+        return "\n".join(lines)
     rows = [
         ("local ≤ 5 s", r["local"]),
         ("all", r["all"]),

@@ -30,7 +30,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     # Heavy imports here, not at module level: the CLI imports every subcommand module.
-    from daemon.config import ConfigError, load_config, to_toml
+    from daemon.config import ConfigError, check_paths, load_config, to_toml
 
     try:
         config = load_config(args.config)
@@ -41,6 +41,7 @@ def run(args: argparse.Namespace) -> int:
         sys.stdout.write(to_toml(config))
         return 0
     try:
+        check_paths(config)
         return _serve(config)
     except ConfigError as exc:
         print(f"lidarloc: {exc}", file=sys.stderr)

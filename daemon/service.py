@@ -30,7 +30,7 @@ from daemon.odometry import OdometryInput
 from daemon.reader import Driver, Reader
 from daemon.slot import LatestSlot
 from daemon.worker import Worker
-from daemon.zenoh_session import open_session
+from daemon.zenoh_session import error_text, open_session, session_dict
 from estimator import Estimator, make_estimator
 from estimator.scan import Scan
 from estimator.types import Pose2, wrap_angle
@@ -46,12 +46,17 @@ from protocol.messages import (
     SetPoseReply,
     State,
     Status,
+    ZenohStatus,
 )
 
 log = get_logger(__name__)
 
 MAX_REQUEST_BYTES = 4096  # a set_pose request is ~50 bytes; anything far bigger is refused unread
 JOIN_TIMEOUT_S = 1.5  # shutdown must finish within 2 s of SIGTERM
+LINK_CHECK_PERIOD_S = 0.5  # how often the session's links to routers and peers are looked at
+# A router restart takes a second or two and the session retries every second at most: only a
+# longer outage (or a router never reached since start) is worth a warning.
+UNREACHABLE_WARN_S = 3.0
 
 
 @dataclass(frozen=True, slots=True)
@@ -133,6 +138,17 @@ class Daemon:
         self._pose_pub: Any = None
         self._corners_pub: Any = None
         self._status_pub: Any = None
+        merged = session_dict(config.zenoh)
+        # (A router's endpoints may be a map by mode; a daemon is a peer or a client.)
+        connect, listen = merged["connect"].get("endpoints", []), merged["listen"].get("endpoints")
+        self.connect: list[str] = [str(e) for e in connect] if isinstance(connect, list) else []
+        # A link from one of these ports was opened by a remote (a peer connecting in); any other
+        # link is one the session opened itself, to a `connect` endpoint.
+        self._listen_ports = {_port(str(e)) for e in listen} if isinstance(listen, list) else set()
+        self.zenoh_status = ZenohStatus(connect=list(self.connect))
+        self._session: zenoh.Session | None = None
+        self._unlinked_since_s: float | None = None  # since when `connect` is unreachable
+        self._unreachable_warned = False
 
     # -- lifetime ------------------------------------------------------------------------------
 
@@ -143,6 +159,7 @@ class Daemon:
             ConfigError: the Zenoh configuration is refused.
         """
         session = open_session(self.config.zenoh)
+        self._session = session
         try:
             with self._declared(session):
                 return self._main_loop()
@@ -219,13 +236,19 @@ class Daemon:
             encoding=self.codec.encoding,
             watchdog_s=watchdog_s,
             odometry=self.odometry.key if self.odometry is not None else "none",
+            connect=self.connect,
         )
         odometry_state = self._odometry_state()
         odometry_logged_s = -math.inf
         next_status_s = time.monotonic() + cfg.status_period_s
         next_ping_s = time.monotonic()
+        next_link_check_s = time.monotonic()
         while not self.stop.wait(0.05):
             now_s = time.monotonic()
+            if now_s >= next_link_check_s:
+                next_link_check_s = now_s + LINK_CHECK_PERIOD_S
+                if self._watch_links(now_s):
+                    next_status_s = now_s  # linked or unlinked: tell subscribers at once
             new_state = self.state()
             if new_state != state:
                 log.info("state_changed", old=state, new=new_state, error=self.reader.last_error)
@@ -283,6 +306,34 @@ class Daemon:
             return "degraded"  # scans arrive but the estimator cannot use most of them
         return "ok"
 
+    def _watch_links(self, now_s: float) -> bool:
+        """Look at the session's links (main thread; status reads the copy kept here); log when
+        the `connect` endpoints stay unreachable, and when they are reached. True if
+        `connected` changed."""
+        assert self._session is not None, "serve() opened it"
+        info = self._session.info
+        routers, peers = len(info.routers_zid()), len(info.peers_zid())
+        outgoing = [k for k in info.links() if _port(str(k.src)) not in self._listen_ports]
+        was_connected = self.zenoh_status.connected
+        self.zenoh_status = ZenohStatus(
+            connect=list(self.connect), connected=bool(outgoing), routers=routers, peers=peers
+        )
+        if not self.connect:
+            return False  # it only listens: nothing to reach, nothing to warn about
+        if self.zenoh_status.connected:
+            if self._unreachable_warned or not was_connected:
+                log.info("zenoh_connected", connect=self.connect, routers=routers, peers=peers)
+            self._unlinked_since_s, self._unreachable_warned = None, False
+        else:
+            if self._unlinked_since_s is None:
+                self._unlinked_since_s = now_s
+            unlinked_s = now_s - self._unlinked_since_s
+            if not self._unreachable_warned and unlinked_s >= UNREACHABLE_WARN_S:
+                # Said once per outage: the session keeps retrying in the background.
+                log.warning("zenoh_unreachable", connect=self.connect, for_s=round(unlinked_s, 1))
+                self._unreachable_warned = True
+        return was_connected != self.zenoh_status.connected
+
     def _odometry_state(self) -> OdometryState:
         return self.odometry.state if self.odometry is not None else "none"
 
@@ -324,6 +375,7 @@ class Daemon:
             pipeline_ms_median=pipeline_median_ms,
             pipeline_ms_p99=pipeline_p99_ms,
             odometry=self.odometry.status() if self.odometry is not None else OdometryStatus(),
+            zenoh=self.zenoh_status,
         )
 
     # -- publishing (worker and main thread) ---------------------------------------------------
@@ -334,14 +386,14 @@ class Daemon:
             self._corners_pub.put(self.codec.encode(corners))
         except (CodecError, zenoh.ZError) as exc:
             self.publish_errors += 1
-            log.warning("publish_failed", error=str(exc), seq=pose.seq)
+            log.warning("publish_failed", error=error_text(exc), seq=pose.seq)
 
     def _publish_status(self, state: State | None = None) -> None:
         try:
             self._status_pub.put(self.codec.encode(self.status(state)))
         except (CodecError, zenoh.ZError) as exc:
             self.publish_errors += 1
-            log.warning("status_publish_failed", error=str(exc))
+            log.warning("status_publish_failed", error=error_text(exc))
 
     # -- queryables (Zenoh's callback threads: quick, never raising) ---------------------------
 
@@ -382,14 +434,19 @@ class Daemon:
         try:
             query.reply(key, data, encoding=zenoh.Encoding(self.codec.encoding))
         except zenoh.ZError as exc:
-            log.debug("reply_failed", error=str(exc))
+            log.debug("reply_failed", error=error_text(exc))
 
     def _reply_error(self, query: zenoh.Query, message: str) -> None:
         error = ErrorReply(error=message, robot=self.config.robot.id)
         try:
             query.reply_err(self.codec.encode(error), encoding=zenoh.Encoding(self.codec.encoding))
         except zenoh.ZError as exc:
-            log.debug("reply_failed", error=str(exc))
+            log.debug("reply_failed", error=error_text(exc))
+
+
+def _port(endpoint: str) -> str:
+    """The port of a Zenoh endpoint or locator, "tcp/127.0.0.1:7447#opts" -> "7447"."""
+    return endpoint.split("#", 1)[0].split("?", 1)[0].rsplit(":", 1)[-1]
 
 
 def _median_p99_ms(samples_s: Iterable[float]) -> tuple[float, float]:

@@ -199,7 +199,7 @@ def _start_odometry(args: argparse.Namespace, device: PtyDevice) -> Callable[[],
     import zenoh
 
     from daemon.sim_odometry import start_sim_odometry
-    from daemon.zenoh_session import loopback_defaults
+    from daemon.zenoh_session import error_text, loopback_defaults
     from drivers.fake import SimDevice
     from protocol.codec import Codec
     from protocol.keys import base_odom_key
@@ -222,7 +222,7 @@ def _start_odometry(args: argparse.Namespace, device: PtyDevice) -> Callable[[],
             codec=Codec(args.encoding),
         )
     except zenoh.ZError as exc:
-        raise RuntimeError(f"cannot open the Zenoh session: {' '.join(str(exc).split())}") from None
+        raise RuntimeError(f"cannot open the Zenoh session: {error_text(exc)}") from None
 
     def stop() -> None:
         stop_publisher()

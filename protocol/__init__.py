@@ -35,6 +35,7 @@ from protocol.messages import (
     SetPoseReply,
     SetPoseRequest,
     Status,
+    ZenohStatus,
 )
 
 __all__ = [
@@ -61,6 +62,7 @@ __all__ = [
     "SetPoseReply",
     "SetPoseRequest",
     "Status",
+    "ZenohStatus",
     "base_odom_key",
     "robot_keys",
     "robot_of",

@@ -188,6 +188,26 @@ class OdometryStatus(msgspec.Struct, frozen=True, kw_only=True):
     restarts: int = 0
 
 
+class ZenohStatus(msgspec.Struct, frozen=True, kw_only=True):
+    """The daemon's Zenoh session as it sees it (status `zenoh`).
+
+    Attributes:
+        connect: the endpoints the session is configured to connect to (a router, another peer);
+            [] for a daemon that only listens (the loopback default).
+        connected: the session holds a link it opened to one of `connect` (remotes connecting
+            in do not count); always False when `connect` is empty. False with `connect` set
+            means they cannot be reached (wrong address, router down, TLS refused): the daemon
+            keeps retrying in the background and logs `zenoh_unreachable`.
+        routers: routers linked.
+        peers: peers linked, either way (clients, such as `lidarloc echo`, are not counted).
+    """
+
+    connect: list[str] = msgspec.field(default_factory=list)
+    connected: bool = False
+    routers: int = 0
+    peers: int = 0
+
+
 class Status(Message, frozen=True, kw_only=True, tag="status"):
     """The daemon's health, published at 1 Hz and answered on query.
 
@@ -209,6 +229,7 @@ class Status(Message, frozen=True, kw_only=True, tag="status"):
             scan over to its pose being sent (median over the recent window).
         pipeline_ms_p99: its 99th percentile.
         odometry: the wheel odometry input.
+        zenoh: the Zenoh session's links (is the router reachable?).
     """
 
     robot: str
@@ -226,6 +247,7 @@ class Status(Message, frozen=True, kw_only=True, tag="status"):
     pipeline_ms_median: float = 0.0
     pipeline_ms_p99: float = 0.0
     odometry: OdometryStatus = msgspec.field(default_factory=OdometryStatus)
+    zenoh: ZenohStatus = msgspec.field(default_factory=ZenohStatus)
 
 
 class SetPoseRequest(Message, frozen=True, kw_only=True, tag="set_pose"):
@@ -337,4 +359,5 @@ __all__ = [
     "SetPoseRequest",
     "State",
     "Status",
+    "ZenohStatus",
 ]

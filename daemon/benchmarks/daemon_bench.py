@@ -119,9 +119,7 @@ def instrumented_fake(model: str, rate_hz: float, beams: int) -> Any:
                 self._marks.append((bytes(data), int(scan.index)))
             return chunks
 
-        def send(
-            self, data: bytes, *, lossless: bool = False, wait_s: float | None = None
-        ) -> None:
+        def send(self, data: bytes, *, lossless: bool = False, wait_s: float | None = None) -> None:
             # stamped just before the write: a reader on the other core may decode the bytes
             # before a stamp taken after os.write returns, and a negative latency would make
             # the pose-to-revolution matching below pick the wrong revolution

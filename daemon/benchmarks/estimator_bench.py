@@ -18,13 +18,25 @@ from pathlib import Path
 LOGS = (("intel", "intel/intel.clf.gz", "180 beams"), ("fr079", "fr079/fr079.clf.gz", "360 beams"))
 
 
+class DataError(Exception):
+    """The data folder the operator named has no CARMEN logs."""
+
+
 def _data_dir(given: str | None) -> Path | None:
-    candidates = [given, os.environ.get("LIDARLOC_DATA")]
-    candidates.append(str(Path(__file__).resolve().parents[2].parent / "shared" / "data"))
-    for c in candidates:
-        if c and (Path(c) / "carmen").is_dir():
-            return Path(c) / "carmen"
-    return None
+    """The carmen/ folder: of `given` (--data), else of $LIDARLOC_DATA, else of ../shared/data;
+    None when only the default was tried and it is absent (the logs are then skipped).
+
+    Raises:
+        DataError: --data or $LIDARLOC_DATA names a folder without carmen/ in it: a figure
+            measured without the logs the operator asked for would be misread.
+    """
+    for source, chosen in (("--data", given), ("$LIDARLOC_DATA", os.environ.get("LIDARLOC_DATA"))):
+        if chosen:
+            if not (Path(chosen) / "carmen").is_dir():
+                raise DataError(f"{source} {chosen}: no carmen/ folder in it")
+            return Path(chosen) / "carmen"
+    default = Path(__file__).resolve().parents[2].parent / "shared" / "data" / "carmen"
+    return default if default.is_dir() else None
 
 
 def _time(mode: str, scans: Iterable[object]) -> tuple[int, float, float]:
@@ -72,7 +84,11 @@ def main(argv: list[str]) -> int:
     from drivers.carmen import iter_log
 
     modes = [m for m in args.modes.split(",") if m]
-    carmen = _data_dir(args.data)
+    try:
+        carmen = _data_dir(args.data)
+    except DataError as exc:
+        print(f"lidarloc bench estimator: {exc}", file=sys.stderr)
+        return 2
     print(f"{'input':34s} {'mode':7s} {'scans':>6s} {'median ms':>10s} {'p99 ms':>8s}")
     inputs: list[tuple[str, list[object]]] = []
     for name, rel, beams in LOGS:

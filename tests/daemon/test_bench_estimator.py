@@ -4,6 +4,7 @@ share of each pipeline step."""
 from __future__ import annotations
 
 import re
+from pathlib import Path
 
 import pytest
 
@@ -27,3 +28,15 @@ def test_prints_times_and_stage_shares(capsys: pytest.CaptureFixture[str]) -> No
     assert all(0.0 <= v <= 100.0 for v in shares.values())
     assert shares["line and corner extraction (per scan)"] > 5.0
     assert shares["point-to-line registration"] > 5.0
+
+
+def test_a_data_folder_that_is_not_there_is_an_error(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """`--data` naming a folder without the logs fails with one line (it used to fall back to
+    the default data, or to the simulated input alone, and print figures as if all was well)."""
+    assert main(["--data", str(tmp_path / "nonexistent"), "--scans", "2", "--sim-scans", "2"]) == 2
+    captured = capsys.readouterr()
+    assert captured.out == ""
+    (line,) = captured.err.strip().splitlines()
+    assert "--data" in line and "nonexistent" in line

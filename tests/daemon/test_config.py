@@ -114,7 +114,7 @@ class TestCommandLine:
             cwd=ROOT,
             capture_output=True,
             text=True,
-            timeout=30,
+            timeout=20,  # (a daemon that starts instead of refusing runs until this)
         )
 
     def test_unknown_key_exits_78_with_one_line(self, tmp_path: Path) -> None:
@@ -127,6 +127,45 @@ class TestCommandLine:
         lines = result.stderr.strip().splitlines()
         assert len(lines) == 1
         assert "unknown field `speed`" in lines[0]
+
+    def assert_exits_78_naming(self, result: subprocess.CompletedProcess[str], name: str) -> None:
+        assert result.returncode == 78, result.stderr
+        lines = result.stderr.strip().splitlines()
+        assert len(lines) == 1 and name in lines[0], result.stderr
+        assert "Traceback" not in result.stderr
+
+    def test_missing_tls_certificate_exits_78_naming_it(self, tmp_path: Path) -> None:
+        """A certificate the Zenoh JSON5 names but that does not exist is a bad configuration:
+        exit 78 and one line naming it (Zenoh itself would only fail to connect, silently)."""
+        (tmp_path / "zenoh.json5").write_text(
+            "{ transport: { link: { tls: {\n"
+            f"  root_ca_certificate: '{tmp_path / 'missing-ca.pem'}',\n"
+            "} } } }\n"
+        )
+        robot = tmp_path / "robot.toml"
+        robot.write_text('[zenoh]\nlisten = []\nconfig_file = "zenoh.json5"\n')
+        self.assert_exits_78_naming(self.run("--config", str(robot)), "missing-ca.pem")
+
+    def test_missing_zenoh_file_exits_78_naming_it(self, tmp_path: Path) -> None:
+        """A config_file that does not exist exits 78 with one line naming it."""
+        robot = tmp_path / "robot.toml"
+        robot.write_text('[zenoh]\nlisten = []\nconfig_file = "absent.json5"\n')
+        self.assert_exits_78_naming(self.run("--config", str(robot)), "absent.json5")
+
+    def test_sim_link_in_a_missing_folder_exits_78(self, tmp_path: Path) -> None:
+        """The simulated lidar's symlink cannot be made in a folder that does not exist: 78."""
+        robot = tmp_path / "robot.toml"
+        robot.write_text(f'[sim]\nlink = "{tmp_path}/no-such-dir/lidar"\n[zenoh]\nlisten = []\n')
+        self.assert_exits_78_naming(self.run("--config", str(robot)), "no-such-dir")
+
+    @pytest.mark.skipif(
+        Path("/etc/lidarloc/tls/fleet-ca.pem").exists(), reason="this host has the fleet's PKI"
+    )
+    def test_the_robots_config_without_its_certificates_exits_78(self) -> None:
+        """deploy/lidarloc.toml on a host without the fleet's certificates does not start
+        silently: it names the first missing one."""
+        result = self.run("--config", str(ROOT / "deploy" / "lidarloc.toml"))
+        self.assert_exits_78_naming(result, "/etc/lidarloc/tls/fleet-ca.pem")
 
     def test_print_config_prints_the_effective_config(self, tmp_path: Path) -> None:
         """--print-config prints TOML with the file's values and every default, and exits 0."""

@@ -153,8 +153,83 @@ class TestEvalOnSimulatedLog:
         assert "nope.clf" in proc.stderr and "Traceback" not in proc.stderr
 
 
+def shifted(relation: str, dt_s: float) -> str:
+    """A relations line with both stamps moved by `dt_s`."""
+    t1, t2, *rest = relation.split()
+    return " ".join([f"{float(t1) + dt_s:.6f}", f"{float(t2) + dt_s:.6f}", *rest])
+
+
+def eval_proc(*args: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-m", "daemon", "eval", *args, "--quiet"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+
+
+class TestEvalRelations:
+    def test_another_logs_relations_are_an_error(self, tmp_path: Path) -> None:
+        """Relations of another log (here: the same route, stamped 500 s later) fall on none of
+        the scans: exit 1 with one line saying so, not a score of zeros."""
+        log, rel = write_sim_log(tmp_path, 20)
+        other = tmp_path / "other.relations"
+        other.write_text(
+            "".join(shifted(line, 500.0) + "\n" for line in rel.read_text().splitlines())
+        )
+        proc = eval_proc(str(log), "--relations", str(other))
+        assert proc.returncode == 1, proc.stdout
+        (line,) = proc.stderr.strip().splitlines()
+        assert "other.relations" in line and "none of its 19 relations" in line
+
+    def test_relations_mostly_between_other_scans_are_an_error(self, tmp_path: Path) -> None:
+        """Relations inside the log's time span but mostly not on its scans (a log recorded at
+        the same hour) are refused: fewer than half name two of its scans."""
+        log, rel = write_sim_log(tmp_path, 20)
+        lines = rel.read_text().splitlines()
+        # 13 ms: between two scans of the 5 Hz sensor, far beyond the stamps' tolerance.
+        mixed = tmp_path / "mixed.relations"
+        mixed.write_text("\n".join([shifted(x, 0.013) for x in lines[:15]] + lines[15:]) + "\n")
+        proc = eval_proc(str(log), "--relations", str(mixed))
+        assert proc.returncode == 1, proc.stdout
+        assert "only 4 of its" in proc.stderr and "Traceback" not in proc.stderr
+        # The log's own relations, and a part of the log read (--max-scans), pass.
+        assert eval_proc(str(log), "--relations", str(rel), "--max-scans", "8").returncode == 0
+
+    def test_out_alone_writes_the_trajectory(self, tmp_path: Path) -> None:
+        """Without --relations, --out writes the trajectory and nothing is scored."""
+        log, _rel = write_sim_log(tmp_path, 12)
+        out = tmp_path / "traj.txt"
+        proc = eval_proc(str(log), "--out", str(out), "--json")
+        assert proc.returncode == 0, proc.stderr
+        result = json.loads(proc.stdout)
+        assert result["scans"] == 12 and "local" not in result and result["out"] == str(out)
+        assert len(out.read_text().splitlines()) == 13
+        table = eval_proc(str(log), "--out", str(out))
+        assert table.returncode == 0 and "trajectory written to" in table.stdout
+
+    def test_neither_relations_nor_out_says_what_to_do(self, tmp_path: Path) -> None:
+        """With nothing to score and nothing to write, eval says which options to give."""
+        log, _rel = write_sim_log(tmp_path, 2)
+        proc = eval_proc(str(log))
+        assert proc.returncode == 2
+        (line,) = proc.stderr.strip().splitlines()
+        assert "--relations" in line and "--out" in line
+
+
 @pytest.mark.data
 class TestEvalOnRealLog:
+    def test_another_logs_relations_are_refused(self, carmen_dir: Path) -> None:
+        """`eval aces.clf.gz --relations intel.relations` exits 1 (it used to print zeros)."""
+        proc = eval_proc(
+            str(carmen_dir / "aces" / "aces.clf.gz"),
+            "--relations",
+            str(carmen_dir / "intel" / "intel.relations"),
+            "--max-scans",
+            "100",
+        )
+        assert proc.returncode == 1 and "intel.relations" in proc.stderr
+
     def test_intel_excerpt_beats_wheel_odometry_rotation(self, carmen_dir: Path) -> None:
         """On the first 1500 Intel scans, robust mode's local rotation error is below the log's
         own wheel odometry (which the estimator never sees)."""

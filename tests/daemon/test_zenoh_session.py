@@ -66,6 +66,37 @@ class TestOperatorFile:
             session_config(ZenohConfig(config_file=str(tmp_path / "absent.json5")))
 
 
+class TestNamedFiles:
+    @pytest.mark.parametrize(
+        "text",
+        [
+            "{ transport: { link: { tls: { root_ca_certificate: 'MISSING' } } } }",
+            "{ transport: { link: { tls: { connect_private_key: 'MISSING' } } } }",
+            "{ transport: { auth: { usrpwd: { dictionary_file: 'MISSING' } } } }",
+            "{ connect: { endpoints: ['tls/127.0.0.1:1#root_ca_certificate_file=MISSING'] } }",
+        ],
+    )
+    def test_a_missing_named_file_is_a_config_error(self, tmp_path: Path, text: str) -> None:
+        """A file the JSON5 names (a TLS certificate or key, a password dictionary, an
+        endpoint's certificate) that does not exist is a one-line ConfigError naming it."""
+        missing = tmp_path / "nowhere" / "robot.pem"
+        path = tmp_path / "z.json5"
+        path.write_text(text.replace("MISSING", str(missing)))
+        with pytest.raises(ConfigError, match=r"nowhere/robot\.pem does not exist") as info:
+            session_config(ZenohConfig(config_file=str(path)))
+        assert "\n" not in str(info.value)
+
+    def test_present_files_pass(self, tmp_path: Path) -> None:
+        """The same keys naming files that exist are accepted (Zenoh reads them later)."""
+        pem = tmp_path / "ca.pem"
+        pem.write_text("not read here\n")
+        path = tmp_path / "z.json5"
+        path.write_text(
+            f"{{ transport: {{ link: {{ tls: {{ root_ca_certificate: '{pem}' }} }} }} }}"
+        )
+        session_config(ZenohConfig(config_file=str(path)))
+
+
 class TestJson5:
     def test_json5_features(self) -> None:
         """Comments, unquoted keys, single quotes, trailing commas and '+' become strict JSON."""
@@ -85,8 +116,11 @@ class TestOpen:
         zc = ZenohConfig(listen=[f"tcp/127.0.0.1:{port}"])
         first = open_session(zc)
         try:
-            with pytest.raises(SessionError, match="cannot open"):
+            with pytest.raises(SessionError, match="cannot open") as info:
                 open_session(zc)
+            # Zenoh's message ends in Rust source paths (".../tcp.rs:61."): not for operators.
+            assert "Address already in use" in str(info.value)
+            assert ".rs:" not in str(info.value) and "/.cargo/" not in str(info.value)
         finally:
             first.close()
 
