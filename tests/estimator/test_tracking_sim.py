@@ -15,30 +15,28 @@ from estimator.robust import RobustEstimator
 from estimator.types import Pose2
 
 
-def test_spins_at_1_2_rad_s_keep_the_rotation() -> None:
-    """The warehouse run opens with a 360° spin in place at 1.2 rad/s (1.5 rad/s²) on the
-    10 Hz RPLIDAR (7° of distortion within a sweep): over 1 s windows the rotation error is at
-    most 0.1° on average and never above 1°, lidar alone."""
-    scenario = make_scenario("warehouse-turns")
-    run = track_scenario(scenario, "lidar", duration_s=9.0)
+@pytest.mark.parametrize(
+    ("name", "duration_s", "min_windows"),
+    [
+        # A 360° spin in place in the warehouse, the first thing the route does.
+        ("warehouse-turns", 9.0, 30),
+        # A 180° spin between two bare walls: all a 360° scan needs is not to renew its
+        # keyframe for turning (each would add its error).
+        ("corridor", 22.0, 20),
+    ],
+)
+def test_spins_at_1_2_rad_s_keep_the_rotation(
+    name: str, duration_s: float, min_windows: int
+) -> None:
+    """Spins at 1.2 rad/s (1.5 rad/s²) on the 10 Hz RPLIDAR, 7° of distortion within a sweep:
+    over 1 s windows the rotation error is at most 0.1° on average and never above 1°, lidar
+    alone."""
+    scenario = make_scenario(name)
+    run = track_scenario(scenario, "lidar", duration_s=duration_s)
     _, rot, t = window_errors(run, 1.0)
     spin = scenario.mask("spins", t) & scenario.mask("spins", t + 1.0)
-    assert spin.sum() >= 30
-    print(f"spin rotation error, 1 s windows: mean {rot[spin].mean():.3f}°, max {rot.max():.3f}°")
-    assert rot[spin].mean() <= 0.1
-    assert rot.max() <= 1.0
-
-
-def test_a_spin_between_two_bare_walls_keeps_the_rotation() -> None:
-    """The corridor's 180° spin at 1.2 rad/s: two parallel walls are all the scan sees, and a
-    360° scan needs no new keyframe for turning (each would add its error): 1 s windows stay
-    within 0.1° on average, 1° at worst."""
-    scenario = make_scenario("corridor")
-    run = track_scenario(scenario, "lidar", duration_s=22.0)
-    _, rot, t = window_errors(run, 1.0)
-    spin = scenario.mask("spins", t) & scenario.mask("spins", t + 1.0)
-    assert spin.sum() >= 20
-    print(f"corridor spin rotation, 1 s windows: mean {rot[spin].mean():.3f}°")
+    assert spin.sum() >= min_windows
+    print(f"{name} spin rotation, 1 s windows: mean {rot[spin].mean():.3f}°, max {rot.max():.3f}°")
     assert rot[spin].mean() <= 0.1
     assert rot.max() <= 1.0
 
