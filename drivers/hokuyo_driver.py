@@ -5,8 +5,9 @@ reply's 24-bit ms timestamp as the timer's value at step 0 of the scan, so step 
 `s` step times after it, whichever steps were asked for; the timestamp is unwrapped and mapped
 to host time by a `DeviceClock` fed with each reply's last step (the earliest the reply can
 have left the sensor; transfer time is taken as constant and folds into the clock's offset).
-The scan's stamp is its first beam's host time. A reply whose time the clock holds as a suspect
-(a garbled timestamp that passed the line checksum, or a jump not yet confirmed) is dropped.
+The scan's stamp is its first beam's host time. A reply whose time the clock holds as an early
+suspect (a garbled timestamp that passed the line checksum, or a jump not yet confirmed) is
+dropped; one merely late (read behind) keeps its own time.
 """
 
 from __future__ import annotations
@@ -159,7 +160,11 @@ class HokuyoDriver(BaseDriver):
         suspect (it is dropped)."""
         step0_s = self._wrap.unwrap(frame.timestamp_ms) / 1000.0  # the timer at step 0
         last_step = frame.start_step + frame.cluster * frame.ranges_mm.shape[0] - 1
-        if not self.clock.update(step0_s + last_step * self._step_s, recv_ns):
+        device_s = step0_s + last_step * self._step_s
+        if not self.clock.update(device_s, recv_ns) and recv_ns < self.clock.host_ns(device_s):
+            # Held back and early: a garbled timestamp that passed the line checksum, or a jump
+            # not yet confirmed. One held back for being late (a reader behind, a busy host)
+            # still carries the sensor's own time, which the clock maps: it is kept.
             self._decoder.stats.rejected += 1
             return None
         return step0_s

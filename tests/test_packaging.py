@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import tomllib
-from importlib.metadata import version
+from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 
 import pytest
@@ -14,6 +14,12 @@ ROOT = Path(__file__).resolve().parents[1]
 PROJECT = tomllib.loads((ROOT / "pyproject.toml").read_text())
 # Packages whose API (not only a command line) the project calls: bounded by the next major.
 API_DEPENDENCIES = {"numpy", "pyserial", "eclipse-zenoh", "msgspec", "pytest", "hypothesis"}
+# The dev extra's tools: a test run installs `[test]` only.
+DEV_ONLY = {
+    Requirement(t).name
+    for t in PROJECT["project"]["optional-dependencies"]["dev"]
+    if not t.startswith("lidarloc")
+}
 
 
 def requirements() -> list[Requirement]:
@@ -29,7 +35,12 @@ def test_each_dependency_has_the_lower_bound_it_was_tested_with(req: Requirement
     """A lower bound, which the installed version (the one this suite runs on) satisfies."""
     lower = [s for s in req.specifier if s.operator == ">="]
     assert lower, f"{req} has no lower bound"
-    installed = Version(version(req.name))
+    try:
+        installed = Version(version(req.name))
+    except PackageNotFoundError:
+        # The dev tools (ruff, mypy) are not in the test environment the README installs.
+        assert req.name in DEV_ONLY, f"{req.name} is a dependency but not installed"
+        pytest.skip(f"{req.name} is a dev tool, not installed in this environment")
     assert req.specifier.contains(installed, prereleases=True), f"{installed} outside {req}"
 
 

@@ -43,6 +43,11 @@ class TestTruth:
             sigma = dev.simulator.sensor.range_sigma_m
             for scan in scans:
                 sim = match_truth(scan, dev.streamed())
+                # Never before its first beam was taken (every delay is ≥ 0, so the clock's
+                # envelope is too), never in the future, however far behind the reader is.
+                # (The fake keeps monotonic time; stamps are the epoch's.)
+                true_ns = (dev.wall_time(sim.start_s) + time.time() - time.monotonic()) * 1e9
+                assert true_ns - 0.005e9 <= scan.stamp_ns <= time.time_ns()
                 np.testing.assert_allclose(wrap(scan.angles_rad - sim.angles_rad), 0.0, atol=2e-4)
                 np.testing.assert_array_equal(scan.valid, sim.valid)
                 v = scan.valid
@@ -53,7 +58,7 @@ class TestTruth:
                 assert scan.time_offsets_s is not None and np.all(np.diff(scan.time_offsets_s) >= 0)
                 assert np.isfinite(scan.ranges_m).all()
             stamps = [s.stamp_ns for s in scans]
-            assert stamps == sorted(stamps) and abs(stamps[-1] - time.time_ns()) < 1e9
+            assert stamps == sorted(stamps) and stamps[-1] <= time.time_ns()
             assert drv.stats.scans >= 3 and drv.stats.bad_checksum == 0
 
     def test_rplidar_info_and_motor(self) -> None:
