@@ -11,13 +11,13 @@ LEVER_M = 1.0
 
 
 # (x, y, θ) → the lever-scaled coordinates (x, y, θ·LEVER_M) in which directions are compared.
-_SCALE = np.array([1.0, 1.0, LEVER_M])
+LEVER_SCALE = np.array([1.0, 1.0, LEVER_M])
 
 
 def eigen(info: FloatArray) -> tuple[FloatArray, FloatArray]:
     """Eigenvalues (ascending) and eigenvectors (columns) of a 3×3 information matrix of
     (x, y, θ), in the lever-scaled coordinates: one decomposition serves every question below."""
-    info_s = info / _SCALE[:, None] / _SCALE[None, :]
+    info_s = info / LEVER_SCALE[:, None] / LEVER_SCALE[None, :]
     lam, vec = np.linalg.eigh(0.5 * (info_s + info_s.T))
     return lam, vec
 
@@ -55,7 +55,7 @@ def covariance_from_eigen(
     weak = lam <= max(float(lam[-1]), 1e-12) * degenerate_ratio
     var = np.where(weak, degenerate_sigma_m**2, noise_scale**2 / np.maximum(lam, 1e-300))
     cov_s = (vec * var[None, :]) @ vec.T
-    cov = cov_s / _SCALE[:, None] / _SCALE[None, :]
+    cov = cov_s / LEVER_SCALE[:, None] / LEVER_SCALE[None, :]
     return 0.5 * (cov + cov.T), bool(weak.any())
 
 

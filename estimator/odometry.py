@@ -217,25 +217,6 @@ class OdometryTrack:
         (x0, y0, h0), (x1, y1, h1) = self._xyt[k], self._xyt[k + 1]
         return (x0 + u * (x1 - x0), y0 + u * (y1 - y0), h0 + u * (h1 - h0))
 
-    def base_poses_at(self, stamps_ns: np.ndarray) -> FloatArray | None:
-        """The base's poses (n, 3; θ unwrapped) at each stamp, or None if any stamp is not
-        covered (see `_span`)."""
-        q = np.asarray(stamps_ns, dtype=np.int64)
-        if q.size == 0:
-            return None
-        span = self._span(int(q.min()), int(q.max()))
-        if span is None:
-            return None
-        i, j = span
-        t = np.array(self._t[i : j + 1], dtype=np.float64)
-        xyt = np.array(self._xyt[i : j + 1])
-        qf = q.astype(np.float64)
-        # Linear in each piece, extended past the newest sample by its last piece.
-        k = np.minimum(np.searchsorted(t, qf, side="right") - 1, t.shape[0] - 2)
-        k = np.maximum(k, 0)
-        u = (qf - t[k]) / (t[k + 1] - t[k])
-        return np.asarray(xyt[k] + u[:, None] * (xyt[k + 1] - xyt[k]))
-
     def laser_between(self, t0_ns: int, t1_ns: int) -> Pose2 | None:
         """The laser's motion from t₀ to t₁, in its frame at t₀, or None if not covered."""
         p0, p1 = self._base_pose_at(int(t0_ns)), self._base_pose_at(int(t1_ns))

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from estimator.covariance import (
-    LEVER_M,
+    LEVER_SCALE,
     covariance_from_eigen,
     eigen,
     rotate_covariance,
@@ -152,13 +152,17 @@ class RobustEstimator:
             if pred.odometry and odometry is not None and tau is not None
             else None
         )
-        velocity = self._motion.velocity
-        if beam_motion is not None and tau is not None:
-            # The wheels' motion within the sweep, at the scale the lidar has measured them at.
-            beam_motion = beam_motion * self._odometry_scale
-            velocity = _mean_velocity(beam_motion, tau)
+        # The deskew's velocity: the wheels' over this very sweep where they cover it (fitted
+        # to their motion at the beams' times: each beam's own interpolated pose would bend
+        # every scan with the samples' random walk), at the scale the lidar measures them at;
+        # else the constant velocity.
+        velocity = (
+            self._motion.velocity
+            if beam_motion is None or tau is None
+            else _mean_velocity(beam_motion * self._odometry_scale, tau)
+        )
         # Extract lines and corners.
-        feats = extract(self._deskewed(raw, tau, velocity), angles, spacing, prm)
+        feats = extract(raw if tau is None else deskew(raw, tau, velocity), angles, spacing, prm)
         if not _usable(feats, prm.min_points):
             return self._coast(scan, pred)
         kf = self._keyframe
@@ -189,16 +193,17 @@ class RobustEstimator:
             self._new_keyframe(pred.pose, feats, scan.stamp_ns, self._pose_cov(kf, pred))
             return self._coast(scan, pred, keyframe_made=True)
         # What the scan saw: the solve, with directions it cannot see from the prediction alone.
-        x, cov_rel, degenerate = self._constrained(reg, pred)
+        eig = eigen(reg.info_geometry)
+        x, cov_rel, degenerate = self._constrained(reg, eig, pred)
         rejected = self._implausible(x, kf, scan.stamp_ns)
-        if not rejected and pred.odometry and self._disagrees(reg, x, pred):
+        if not rejected and pred.odometry and self._disagrees(reg, eig, x, pred):
             # The lidar and the wheels disagree: settle it (see `_settle`).
             settled = self._settle(feats.xy, kf, reg, pred, pairs)
             if settled is None:
                 rejected = True
             else:
                 reg = settled
-                x, cov_rel, degenerate = self._constrained(reg, pred)
+                x, cov_rel, degenerate = self._constrained(reg, eigen(reg.info_geometry), pred)
         if rejected:
             # The odometry (or, alone, the prediction) carries the pose for this scan.
             x, cov_rel = x_pred, pred.cov
@@ -262,7 +267,7 @@ class RobustEstimator:
         )
 
     def _constrained(
-        self, reg: Registration, pred: Prediction
+        self, reg: Registration, eig: tuple[FloatArray, FloatArray], pred: Prediction
     ) -> tuple[FloatArray, FloatArray, bool]:
         """The registered pose with what the scan cannot see taken from the prediction alone,
         its covariance, and whether any direction was unseen.
@@ -275,26 +280,24 @@ class RobustEstimator:
         prm = self.params
         assert pred.x_kf is not None
         noise = max(reg.residual_m / prm.range_sigma_m, 1.0)
-        x = reg.x
+        lam, vec = eig
+        # The solve's step off the prediction, lever-scaled.
+        d = _to_scaled(reg.x - pred.x_kf)
+        d[2] = math.remainder(float(d[2]), math.tau)
         degenerate = False
-        lam, vec = eigen(reg.info_geometry)
         weak, ratio = weak_directions(lam, vec, prm.weak_ratio)
         if weak.shape[1]:
             degenerate = bool(np.any(ratio <= prm.degenerate_ratio))
             # Weakly seen directions: unseen below `unseen_ratio`, and so is a step along them
             # off the predicted path by more than the robot's acceleration allows (a few wall
             # ends pulling a corridor's axis into a wrong minimum).
-            d = _to_scaled(x - pred.x_kf)
-            d[2] = math.remainder(float(d[2]), math.tau)
-            along = weak.T @ d
             dt = self._motion.period_s(self._stamp_ns or 0) or 0.1
             limit = prm.max_accel_mps2 * dt * dt + 10.0 * prm.range_sigma_m
-            weak = weak[:, (ratio <= prm.unseen_ratio) | (np.abs(along) > limit)]
+            weak = weak[:, (ratio <= prm.unseen_ratio) | (np.abs(weak.T @ d) > limit)]
+        x = reg.x
         if weak.shape[1]:
             # x = x_pred + (I − W Wᵀ)(x − x_pred) in the lever-scaled coordinates.
-            d = _to_scaled(x - pred.x_kf)
-            d -= weak @ (weak.T @ d)
-            x = pred.x_kf + _from_scaled(d)
+            x = pred.x_kf + _from_scaled(d - weak @ (weak.T @ d))
         if not weak.shape[1]:
             self._unseen_since_ns = None
         # The fused covariance: the scan's information (at its measured noise) and the
@@ -329,12 +332,18 @@ class RobustEstimator:
         cov[2, 2] += s_rad * s_rad
         return x, cov, degenerate
 
-    def _disagrees(self, reg: Registration, x: FloatArray, pred: Prediction) -> bool:
+    def _disagrees(
+        self,
+        reg: Registration,
+        eig: tuple[FloatArray, FloatArray],
+        x: FloatArray,
+        pred: Prediction,
+    ) -> bool:
         """Whether the lidar's own answer and the odometry differ beyond both uncertainties
         (χ² of their difference over the directions the scan sees)."""
         prm = self.params
         assert pred.x_kf is not None
-        lam, vec = eigen(reg.info_geometry)
+        lam, vec = eig
         seen = lam > max(float(lam[-1]), 1e-12) * prm.degenerate_ratio
         v, lam_s = vec[:, seen], lam[seen]  # the seen directions, lever-scaled
         noise = max(reg.residual_m / prm.range_sigma_m, 1.0)
@@ -342,7 +351,7 @@ class RobustEstimator:
         e[2] = math.remainder(float(e[2]), math.tau)
         # In the seen directions u = Vᵀ S⁻¹ (S: the lever scaling), H is diag(λ): the lidar-only
         # optimum lies H⁻¹ P e beyond the fused one (H (x − x_lidar) = −P (x − x_pred)).
-        scale = _SCALE
+        scale = LEVER_SCALE
         p_u = pred.info / scale[:, None] / scale[None, :]  # P in the scaled coordinates
         e_u = e * scale
         d = v.T @ e_u + (v.T @ (p_u @ e_u)) / lam_s
@@ -375,7 +384,7 @@ class RobustEstimator:
         if (
             alt.matched >= prm.min_points
             and alt.support >= prm.alternative_support * reg.support
-            and not self._disagrees(alt, alt.x, pred)
+            and not self._disagrees(alt, eigen(alt.info_geometry), alt.x, pred)
         ):
             return alt
         if reg.matched >= prm.keyframe_min_overlap * reg.queried:
@@ -432,15 +441,6 @@ class RobustEstimator:
         self._keyframe = Keyframe(pose, feats, stamp_ns, self.params)
         self._kf_cov = cov
         self._rel_cov = np.zeros((3, 3))
-
-    def _deskewed(
-        self, raw: FloatArray, tau: FloatArray | None, velocity: tuple[float, float, float]
-    ) -> FloatArray:
-        """The points in the frame at the stamp, moved by `velocity` at each beam's time: the
-        wheels' velocity over this very sweep where they cover it (a fit, not each beam's own
-        interpolated pose: the samples' random walk would bend every scan a little
-        differently), else the constant velocity."""
-        return raw if tau is None else deskew(raw, tau, velocity)
 
     # --- steps -------------------------------------------------------------------------------
 
@@ -712,17 +712,16 @@ FULL_TURN_SHARE = 0.95
 MIN_SPREAD_M = 0.1
 # The odometry scale is learnt over about this many scans' worth (1 / the rate).
 ODOMETRY_SCALE_RATE = 0.05
-_SCALE = np.array([1.0, 1.0, LEVER_M])  # (x, y, θ) → the lever-scaled coordinates (covariance.py)
 
 
 def _to_scaled(x: FloatArray) -> FloatArray:
-    return np.asarray(x * _SCALE)
+    return np.asarray(x * LEVER_SCALE)
 
 
 def _from_scaled(u: FloatArray) -> FloatArray:
-    return np.asarray(u / _SCALE)
+    return np.asarray(u / LEVER_SCALE)
 
 
 def _unscaled_projector(weak: FloatArray) -> FloatArray:
     """The projector, in (x, y, θ), onto the weak directions given in scaled coordinates."""
-    return np.asarray((weak @ weak.T) * _SCALE[None, :] / _SCALE[:, None])
+    return np.asarray((weak @ weak.T) * LEVER_SCALE[None, :] / LEVER_SCALE[:, None])

@@ -196,9 +196,8 @@ def test_any_payload_is_kept_or_counted_and_the_track_stays_finite(batch: list[b
     assert status.accepted + status.dropped == status.received
     track = odo.snapshot()
     if track is not None:
-        poses = track.base_poses_at(track.samples()[0]) if len(track) >= 2 else None
-        if poses is not None:
-            assert all(math.isfinite(v) for v in poses.reshape(-1).tolist())
+        poses = track.samples()[1]
+        assert all(math.isfinite(v) for v in poses.reshape(-1).tolist())
 
 
 class TestConfig:
