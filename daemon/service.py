@@ -12,7 +12,9 @@ once here and undeclared in reverse order before the session closes.
 
 from __future__ import annotations
 
+import faulthandler
 import math
+import sys
 import threading
 import time
 from collections.abc import Callable, Iterable, Iterator
@@ -53,6 +55,9 @@ log = get_logger(__name__)
 
 MAX_REQUEST_BYTES = 4096  # a set_pose request is ~50 bytes; anything far bigger is refused unread
 JOIN_TIMEOUT_S = 1.5  # shutdown must finish within 2 s of SIGTERM
+# A shutdown still running this long after the signal is stuck: every thread's stack goes to
+# stderr (the journal), so the cause of a stop that systemd ends with SIGKILL can be read.
+SHUTDOWN_DUMP_S = 3.0
 LINK_CHECK_PERIOD_S = 0.5  # how often the session's links to routers and peers are looked at
 # A router restart takes a second or two and the session retries every second at most: only a
 # longer outage (or a router never reached since start) is worth a warning.
@@ -165,6 +170,7 @@ class Daemon:
                 return self._main_loop()
         finally:
             session.close()  # type: ignore[no-untyped-call]
+            faulthandler.cancel_dump_traceback_later()
             log.info("stopped")
 
     @contextmanager
@@ -203,6 +209,7 @@ class Daemon:
         try:
             yield
         finally:
+            faulthandler.dump_traceback_later(SHUTDOWN_DUMP_S, file=sys.stderr)
             self.stopping = True
             self.stop.set()
             sdnotify.stopping("stopping")

@@ -85,7 +85,15 @@ class DaemonProcess:
         self.proc.send_signal(signum)
 
     def wait(self, timeout_s: float) -> int:
-        return self.proc.wait(timeout_s)
+        """The exit code; fails naming the daemon's last log lines when it does not exit in time."""
+        try:
+            return self.proc.wait(timeout_s)
+        except subprocess.TimeoutExpired:
+            # Leave it running for a moment: a stuck shutdown dumps its threads' stacks.
+            time.sleep(1.0)
+            raise AssertionError(
+                f"daemon did not exit within {timeout_s} s; its log ends:\n{self.logs()[-6000:]}"
+            ) from None
 
     def stop(self) -> int:
         """SIGTERM, then SIGKILL if it does not exit in time; the exit code."""
