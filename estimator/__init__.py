@@ -1,6 +1,7 @@
 """Pure pose estimation from 2D lidar scans: segments → lines → corners → matches → pose.
 
-numpy only and no I/O: `estimator/` imports neither serial, zenoh nor structlog (a test checks it).
+numpy only and no I/O: `estimator/` imports neither serial, zenoh nor structlog (a test checks it);
+its hot loops are kernels on arrays (`estimator/kernels/`), compiled by numba where it is installed.
 `make_estimator(mode)` picks the strategy: "robust" (the default) or "paper" (the published
 method, kept faithful so the gain of the robust mode can be measured against it).
 """

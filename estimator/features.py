@@ -6,12 +6,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from estimator import kernels
 from estimator.corners import Corners, find_corners
 from estimator.line_index import LineIndex
 from estimator.lines import Lines, fit_lines
 from estimator.params import RobustParams
 from estimator.scan import FloatArray
-from estimator.segments import IntArray, break_before, is_ring, seam_shift, split
+from estimator.segments import IntArray
 
 # Neighbouring lines may be this many points apart (the split point, a dropped short run).
 MAX_POINTS_BETWEEN = 2
@@ -57,7 +58,9 @@ def extract(
     """Segment, fit and intersect one scan's points.
 
     A full-turn scan is rolled to start at a range break, so that a wall across the seam
-    between the last and the first beam is one segment.
+    between the last and the first beam is one segment. The steps (`is_ring`, `break_before`,
+    `seam_shift`, `split`, `fit_lines`, the lines kept, the neighbours, `find_corners`) run as one
+    kernel (`estimator.kernels`).
 
     Args:
         xy: (n, 2) valid points in acquisition order.
@@ -65,43 +68,28 @@ def extract(
         spacing_rad: the beam spacing.
         params: the estimator's parameters.
     """
-    ring = is_ring(angles_rad)
-    breaks = break_before(
-        xy, angles_rad, params.breakpoint_lambda_rad, params.range_sigma_m, ring=ring
+    xy, shift, fit, start, stop, first, second, corners = kernels.active().extract(
+        np.ascontiguousarray(xy, dtype=np.float64).reshape(-1, 2),
+        np.ascontiguousarray(angles_rad, dtype=np.float64),
+        float(params.breakpoint_lambda_rad),
+        float(params.range_sigma_m),
+        float(params.split_tol_m),
+        float(params.split_tol_per_m),
+        int(params.segment_min_points),
+        float(params.segment_min_length_m),
+        MAX_POINTS_BETWEEN,
+        float(params.corner_min_angle_rad),
+        float(params.corner_max_gap_m),
+        float(params.corner_sigma_floor_m),
     )
-    closed = False  # a ring with no break at its (rolled) start: last and first lines meet
-    shift = 0
-    if ring:
-        shift = seam_shift(xy, breaks)
-        if shift:
-            xy = np.roll(xy, -shift, axis=0)
-            breaks = np.roll(breaks, -shift)
-        closed = not breaks[0]
-        breaks[0] = True
-    cluster_start = np.flatnonzero(breaks)
-    cluster_stop = np.append(cluster_start[1:], xy.shape[0])
-    start, stop = split(
+    return Features(
         xy,
-        cluster_start,
-        cluster_stop,
-        params.split_tol_m,
-        params.split_tol_per_m,
-        params.segment_min_points,
+        Lines(fit[0], fit[1], fit[2], fit[3], fit[4], fit[5], start, stop),
+        Corners(*corners),
+        spacing_rad,
+        int(shift),
+        (first, second),
     )
-    lines = fit_lines(xy, start, stop, params.range_sigma_m)
-    keep = (lines.length_m >= params.segment_min_length_m) & (lines.sigma_m <= params.split_tol_m)
-    lines = lines.select(keep)
-    # Corner candidates: consecutive lines of one cluster, at most two points apart.
-    cluster_id = np.cumsum(breaks) - 1
-    first, second = np.arange(len(lines) - 1), np.arange(1, len(lines))
-    same_cluster = cluster_id[lines.start[1:]] == cluster_id[lines.stop[:-1] - 1]
-    same_cluster &= lines.start[1:] - lines.stop[:-1] <= MAX_POINTS_BETWEEN
-    first, second = first[same_cluster], second[same_cluster]
-    n = xy.shape[0]
-    if closed and len(lines) > 2 and lines.start[0] + n - lines.stop[-1] <= MAX_POINTS_BETWEEN:
-        first, second = np.append(first, len(lines) - 1), np.append(second, 0)
-    corners = _corners(lines, first, second, params)
-    return Features(xy, lines, corners, spacing_rad, shift, (first, second))
 
 
 def refit(features: Features, xy: FloatArray, params: RobustParams) -> Features:

@@ -7,29 +7,22 @@ iteration moves the scan's points with x, re-associates them to the keyframe's T
   * matched corners (point-to-point, with their propagated covariances);
   * the constant-velocity prediction, weak, so that directions the geometry leaves open
     (a corridor's axis) take the prediction instead of drifting.
+The iterations run as one kernel (`estimator.kernels.*.register`: compiled, one pass over the
+points per iteration, or the numpy reference).
 """
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
 import numpy as np
 
-from estimator.line_index import (
-    COL_J,
-    COL_NX,
-    COL_NY,
-    COL_R,
-    COL_RHO,
-    COL_RHO2,
-    COL_W,
-    COL_W2,
-    LineIndex,
-)
+from estimator import kernels
+from estimator.line_index import LineIndex
 from estimator.params import RobustParams
 from estimator.scan import FloatArray
-from estimator.solve import solve3_floats
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -85,78 +78,48 @@ def register(
     """
     n_iter = params.icp_iterations
     sigma2 = params.range_sigma_m**2
-    gates, kernels = _schedule(params.icp_gate_m, params.icp_kernel_m, n_iter)
-    steps = list(iterations if iterations is not None else range(n_iter))
-    n = query_xy.shape[0]
-    # The points as complex numbers x + iy (a free view): rotating and moving them is then
-    # one multiply and one add, the bearing one `angle`.
-    query = np.ascontiguousarray(query_xy, dtype=np.float64).view(np.complex128)[:, 0]
-    # The clutter points' second residual (along y): Jacobian (0, 1, (Rq)_x), residual r₂.
-    second = np.zeros((4, n))
-    second[1] = 1.0
-    x_m, y_m, theta = x0.tolist()
-    # The 3×3 algebra of an iteration runs in plain floats: numpy's per-call cost would be
-    # most of it.
-    (p00, p01, p02), (_, p11, p12), (_, _, p22) = prior_info.tolist()
-    px0, py0, pth0 = x_prior.tolist()
-    h_geo = (0.0,) * 9
-    weight = np.zeros(n)
-    sum_wr2 = 0.0
-    k = 0
-    while k < len(steps):
-        it = steps[k]
-        rq = query * complex(math.cos(theta), math.sin(theta))
-        p = rq + complex(x_m, y_m)
-        # Gathered afresh; its rows 0-3 become (nx, ny, ∂r/∂θ, r) of the point-to-line terms.
-        row = ref.lookup(p, nearest_of_three=it >= n_iter - params.icp_fine_iterations)
-        nx, ny, w2 = row[COL_NX], row[COL_NY], row[COL_W2]
-        px, py, rqx = p.real, p.imag, rq.real
-        # Along the (first) normal; for a point on no line also along y (second residual).
-        r = np.subtract(nx * px + ny * py, row[COL_RHO], out=row[COL_R])
-        np.subtract(ny * rqx, nx * rq.imag, out=row[COL_J])
-        r2 = np.multiply(w2, py - row[COL_RHO2], out=second[3])
-        second[2] = rqx
-        d2 = r * r + r2 * r2
-        # Cauchy IRLS weight in units of the nominal point noise, zero beyond the gate:
-        # 1 / (σ² (1 + d²/k²)).
-        weight = (row[COL_W] * (d2 < gates[it] ** 2)) / (d2 * (sigma2 / kernels[it] ** 2) + sigma2)
-        lhs = row[:4]
-        hg = ((lhs * weight) @ lhs.T + (second * (weight * w2)) @ second.T).tolist()
-        (h00, h01, h02, g0), (_, h11, h12, g1), (_, _, h22, g2), (_, _, _, sum_wr2) = hg
-        if corners.count:
-            c00, c01, c02, c11, c12, c22, cg0, cg1, cg2 = corners.system(x_m, y_m, theta)
-            h00, h01, h02, g0 = h00 + c00, h01 + c01, h02 + c02, g0 + cg0
-            h11, h12, g1 = h11 + c11, h12 + c12, g1 + cg1
-            h22, g2 = h22 + c22, g2 + cg2
-        h_geo = (h00, h01, h02, h01, h11, h12, h02, h12, h22)
-        # Pull towards the prediction: + P (x − x_prior) in the gradient, + P in H.
-        e0, e1 = x_m - px0, y_m - py0
-        e2 = math.remainder(theta - pth0, math.tau)
-        step = solve3_floats(
-            h00 + p00,
-            h01 + p01,
-            h02 + p02,
-            h11 + p11,
-            h12 + p12,
-            h22 + p22,
-            -(g0 + p00 * e0 + p01 * e1 + p02 * e2),
-            -(g1 + p01 * e0 + p11 * e1 + p12 * e2),
-            -(g2 + p02 * e0 + p12 * e1 + p22 * e2),
-        )
-        if step is None:
-            return Registration(x0.copy(), np.zeros((3, 3)), 0.0, 0, 0.0, n)
-        dx, dy, dth = step
-        x_m, y_m, theta = x_m + dx, y_m + dy, theta + dth
-        # Converged before the gate is narrow: go straight to the narrowest step.
-        still = abs(dx) + abs(dy) < CONVERGED_M and abs(dth) < CONVERGED_RAD
-        k = len(steps) - 1 if still and k < len(steps) - 2 else k + 1
-    # Σw r² above counts the line residuals only, as the reported RMS always has.
-    wsum = float(weight.sum())
+    gate2, kscale = _kernel_schedule(params.icp_gate_m, params.icp_kernel_m, n_iter, sigma2)
+    steps = np.array(iterations if iterations is not None else range(n_iter), dtype=np.intp)
+    query = np.ascontiguousarray(query_xy, dtype=np.float64).reshape(-1, 2)
+    n = query.shape[0]
+    x, info, sum_wr2, wsum, matched, ok = kernels.active().register(
+        query,
+        ref.xy,
+        ref.table,
+        ref.candidates,
+        ref.nearest,
+        ref.bin_width_rad,
+        np.ascontiguousarray(x0, dtype=np.float64),
+        np.ascontiguousarray(x_prior, dtype=np.float64),
+        np.ascontiguousarray(prior_info, dtype=np.float64),
+        corners.sums,
+        gate2,
+        kscale,
+        steps,
+        n_iter - params.icp_fine_iterations,
+        sigma2,
+        CONVERGED_M,
+        CONVERGED_RAD,
+    )
+    if not ok:
+        return Registration(np.array(x0, dtype=np.float64), np.zeros((3, 3)), 0.0, 0, 0.0, n)
+    # Σw r² counts the points' residuals only, as the reported RMS always has.
     residual = math.sqrt(sum_wr2 / wsum) if wsum > 0 else 0.0
-    matched = int(np.count_nonzero(weight))
-    x = np.array([x_m, y_m, math.remainder(theta, math.tau)])
-    info = np.array(h_geo).reshape(3, 3)
-    return Registration(x, info, residual, matched, wsum * sigma2, n)
+    return Registration(
+        np.asarray(x), np.asarray(info), residual, int(matched), float(wsum) * sigma2, n
+    )
+
+
+@functools.lru_cache(maxsize=8)
+def _kernel_schedule(
+    gate_m: tuple[float, float], kernel_m: tuple[float, float], n: int, sigma2: float
+) -> tuple[FloatArray, FloatArray]:
+    """Per iteration the squared gate and σ²/k² of the Cauchy kernel (read-only, cached)."""
+    gates, kernels_m = _schedule(gate_m, kernel_m, n)
+    gate2 = np.array([g**2 for g in gates])
+    kscale = np.array([sigma2 / k**2 for k in kernels_m])
+    gate2.flags.writeable = kscale.flags.writeable = False
+    return gate2, kscale
 
 
 class CornerTerms:
@@ -174,45 +137,26 @@ class CornerTerms:
         info: (m, 2, 2) information I of each pair's difference (symmetric).
     """
 
-    __slots__ = ("_sums", "count")
+    __slots__ = ("_sums", "count", "sums")
 
     def __init__(self, src: FloatArray, dst: FloatArray, info: FloatArray) -> None:
         self.count = int(src.shape[0])
-        if self.count == 0:
-            self._sums: tuple[float, ...] = ()
-            return
-        e = src
-        f = np.column_stack((-src[:, 1], src[:, 0]))
-        ie = np.einsum("mij,mj->mi", info, e)  # I e
-        if_ = np.einsum("mij,mj->mi", info, f)  # I f
-        iq = np.einsum("mij,mj->mi", info, dst)  # I q
-        s_i = info.sum(axis=0)
-        self._sums = (
-            *s_i[0].tolist(),  # Σ I (row 0, row 1)
-            *s_i[1].tolist(),
-            *ie.sum(axis=0).tolist(),  # E = Σ I e
-            *if_.sum(axis=0).tolist(),  # F = Σ I f
-            *iq.sum(axis=0).tolist(),  # Q = Σ I q
-            float(np.sum(f * if_)),  # Σ fᵀ I f
-            float(np.sum(f * ie)),  # Σ fᵀ I e
-            float(np.sum(e * ie)),  # Σ eᵀ I e
-            float(np.sum(f * iq)),  # Σ fᵀ I q
-            float(np.sum(e * iq)),  # Σ eᵀ I q
+        # Σ I (row 0, row 1), E = Σ I e, F = Σ I f, Q = Σ I q, then Σ fᵀ I f, Σ fᵀ I e,
+        # Σ eᵀ I e, Σ fᵀ I q, Σ eᵀ I q: 15 numbers (none without pairs), as the kernels take
+        # them.
+        self.sums: FloatArray = np.asarray(
+            kernels.active().corner_sums(
+                np.ascontiguousarray(src, dtype=np.float64).reshape(-1, 2),
+                np.ascontiguousarray(dst, dtype=np.float64).reshape(-1, 2),
+                np.ascontiguousarray(info, dtype=np.float64).reshape(-1, 2, 2),
+            )
         )
+        self._sums: tuple[float, ...] = tuple(self.sums.tolist())
 
     def system(self, x_m: float, y_m: float, theta_rad: float) -> tuple[float, ...]:
         """Upper triangle of H (h00, h01, h02, h11, h12, h22) and g (g0, g1, g2) of the
         corner residuals at (x_m, y_m, theta_rad)."""
-        (s00, s01, _, s11, ex, ey, fx, fy, qx, qy, fif, fie, eie, fiq, eiq) = self._sums
-        c, s = math.cos(theta_rad), math.sin(theta_rad)
-        # I·∂r/∂θ summed: c F − s E.
-        w0, w1 = c * fx - s * ex, c * fy - s * ey
-        h22 = c * c * fif - 2.0 * c * s * fie + s * s * eie
-        # Σ I r = c E + s F + (Σ I) t − Q.
-        g0 = c * ex + s * fx + s00 * x_m + s01 * y_m - qx
-        g1 = c * ey + s * fy + s01 * x_m + s11 * y_m - qy
-        g2 = (c * c - s * s) * fie + c * s * (fif - eie) + w0 * x_m + w1 * y_m - (c * fiq - s * eiq)
-        return s00, s01, w0, s11, w1, h22, g0, g1, g2
+        return kernels.numpy_kernels.corner_system(self._sums, x_m, y_m, theta_rad)
 
 
 def _schedule(

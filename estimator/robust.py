@@ -15,6 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from estimator import kernels
 from estimator.covariance import (
     LEVER_SCALE,
     covariance_from_eigen,
@@ -88,6 +89,8 @@ class RobustEstimator:
 
     def __init__(self, params: RobustParams | None = None) -> None:
         self.params = params if params is not None else RobustParams()
+        # Compiled kernels compile (or load from their cache) now, not at the first scan.
+        kernels.prepare()
         prm = self.params
         # The constant-velocity prediction's information in the registration, fixed.
         self._prior_info = np.diag(
@@ -516,30 +519,23 @@ class RobustEstimator:
     def _points(self, scan: Scan) -> tuple[FloatArray, FloatArray, FloatArray | None, float]:
         """Valid, finite, in-range points (laser frame, each in its own beam's sensor frame),
         their angles, their beam times when the scan has them, and the beam spacing."""
-        with np.errstate(invalid="ignore"):
-            ok = (
-                scan.valid
-                & np.isfinite(scan.ranges_m)
-                & np.isfinite(scan.angles_rad)
-                & (scan.ranges_m > 0.0)
-                & (scan.ranges_m < min(scan.max_range_m, MAX_PLAUSIBLE_RANGE_M))
-            )
-        r, a = scan.ranges_m[ok], scan.angles_rad[ok]
-        xy = np.column_stack((r * np.cos(a), r * np.sin(a)))
+        # Writable as well as contiguous: a driver's read-only buffer would be another type to
+        # a compiled kernel, compiled anew at the first scan.
+        ok, xy, a, spacing = kernels.active().valid_points(
+            np.require(scan.ranges_m, np.float64, ("C", "W")),
+            np.require(scan.angles_rad, np.float64, ("C", "W")),
+            np.require(scan.valid, np.bool_, ("C", "W")),
+            float(min(scan.max_range_m, MAX_PLAUSIBLE_RANGE_M)),
+        )
         tau = None
         offsets = scan.time_offsets_s
         if offsets is not None and offsets.shape == scan.ranges_m.shape:
             tau = offsets[ok]
             if not np.all(np.isfinite(tau)):
                 tau = None
-        # Mean beam step (wrapped, so that a scan crossing ±π is no special case).
-        steps = np.diff(a)
-        spacing = (
-            float(np.abs(np.remainder(steps + math.pi, math.tau) - math.pi).mean())
-            if steps.size
-            else 0.0
-        )
-        return xy, a, tau, spacing
+        # (The spacing: the mean beam step, wrapped, so that a scan crossing ±π is no special
+        # case.)
+        return xy, a, tau, float(spacing)
 
     def _voted(self, feats: Features, kf: Keyframe, x: FloatArray) -> FloatArray:
         """`x` with its rotation replaced by the walls' vote around it."""
@@ -579,9 +575,12 @@ class RobustEstimator:
         self._cov = cov
         c = feats.corners
         flags = matched if matched is not None else np.zeros(len(c), dtype=bool)
+        # Python floats first (`tolist`): the same values, without a numpy scalar per number.
         corners = tuple(
-            Corner(float(x), float(y), float(ang), bool(f))
-            for (x, y), ang, f in zip(c.xy, c.angle_rad, flags, strict=True)
+            Corner(x, y, ang, f)
+            for (x, y), ang, f in zip(
+                c.xy.tolist(), c.angle_rad.tolist(), flags.tolist(), strict=True
+            )
         )
         return PoseEstimate(
             stamp_ns=scan.stamp_ns,

@@ -1,22 +1,20 @@
 """Scan segmentation: range breaks (adaptive breakpoints), the 360° seam, split into lines.
 
 Points are the valid beams in acquisition order. A *cluster* is a run of points with no range
-break; clusters are split recursively (iterative end-point fit, all segments of one level at
-once in numpy) until every segment is straight within a range-dependent tolerance.
+break; clusters are split recursively (iterative end-point fit) until every segment is straight
+within a range-dependent tolerance. The loops run in `estimator.kernels` (compiled where numba
+is installed, else all segments of one level at once in numpy).
 """
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 import numpy.typing as npt
 
+from estimator import kernels
 from estimator.scan import BoolArray, FloatArray
 
 IntArray = npt.NDArray[np.intp]
-
-_NO_INDEX = np.iinfo(np.intp).max
 
 
 def break_before(
@@ -39,27 +37,11 @@ def break_before(
         (n,) bool, True where a new cluster starts. Entry 0 is the break between the last and
         the first point when `ring`, else always True.
     """
-    n = xy.shape[0]
-    out = np.ones(n, dtype=bool)
-    if n < 2:
-        return out
-    # Pair i is (i−1, i); pair 0 is (n−1, 0), the seam, used only for a ring.
-    prev = np.concatenate((xy[-1:], xy[:-1]))
-    d = xy - prev
-    gap_m = np.hypot(d[:, 0], d[:, 1])
-    dphi = _wrapped_steps(np.concatenate((angles_rad[-1:], angles_rad[:-1])), angles_rad)
-    r_prev = np.hypot(prev[:, 0], prev[:, 1])
-    # Beams λ or more apart can never be one surface (the formula's denominator ends there).
-    room = np.maximum(np.sin(lambda_rad - np.minimum(dphi, lambda_rad)), 1e-9)
-    out = (gap_m > r_prev * np.sin(dphi) / room + 3.0 * sigma_m) | (dphi >= lambda_rad)
-    if not ring:
-        out[0] = True
-    return out
-
-
-def _wrapped_steps(a_rad: FloatArray, b_rad: FloatArray) -> FloatArray:
-    """|b − a| wrapped to [0, π]."""
-    return np.asarray(np.abs(np.remainder(b_rad - a_rad + np.pi, 2.0 * np.pi) - np.pi))
+    return np.asarray(
+        kernels.active().break_before(
+            _points(xy), _floats(angles_rad), float(lambda_rad), float(sigma_m), bool(ring)
+        )
+    )
 
 
 def is_ring(angles_rad: FloatArray) -> bool:
@@ -68,13 +50,7 @@ def is_ring(angles_rad: FloatArray) -> bool:
     True when the gap from the last beam round to the first is at most 1.5 beam increments
     (the smallest step between consecutive valid beams).
     """
-    if angles_rad.shape[0] < 3:
-        return False
-    steps = _wrapped_steps(angles_rad[:-1], angles_rad[1:])
-    moving = steps[steps > 1e-9]
-    if moving.size == 0:
-        return False
-    return bool(2.0 * math.pi - float(steps.sum()) <= 1.5 * float(moving.min()))
+    return bool(kernels.active().is_ring(_floats(angles_rad)))
 
 
 def seam_shift(xy: FloatArray, breaks: BoolArray) -> int:
@@ -113,41 +89,22 @@ def split(
     Returns:
         starts, stops of straight segments, in point order.
     """
-    done_s: list[IntArray] = []
-    done_e: list[IntArray] = []
-    s, e = starts.astype(np.intp), stops.astype(np.intp)
-    keep = e - s >= min_points
-    s, e = s[keep], e[keep]
-    # Points as complex numbers: a chord and every point's offset along it are one subtraction
-    # and one product per level (numpy's per-call cost, not arithmetic, is the budget here).
-    z = xy[:, 0] + 1j * xy[:, 1]
-    r = np.abs(z)
-    while s.size:
-        length = e - s
-        offsets = np.cumsum(length) - length
-        seg = np.repeat(np.arange(s.size), length)
-        idx = np.arange(offsets[-1] + length[-1]) - (offsets - s).take(seg)
-        za = z.take(s)
-        chord = z.take(e - 1) - za
-        # Im(conj(c)·(p − a)) is the distance to the chord times its length |c|.
-        dist = np.abs((chord.conj().take(seg) * (z.take(idx) - za.take(seg))).imag)
-        dmax = np.maximum.reduceat(dist, offsets)
-        tol = (tol_m + tol_per_m * 0.5 * (r.take(s) + r.take(e - 1))) * np.abs(chord)
-        bent = dmax > tol
-        if not bent.any():
-            done_s.append(s)
-            done_e.append(e)
-            break
-        done_s.append(s[~bent])
-        done_e.append(e[~bent])
-        # First farthest point of every segment (the index itself where it is the farthest).
-        at_max = np.where(dist >= dmax.take(seg), idx, _NO_INDEX)
-        cut = np.minimum.reduceat(at_max, offsets)[bent]
-        s = np.concatenate((s[bent], cut + 1))
-        e = np.concatenate((cut, e[bent]))
-        keep = e - s >= min_points
-        s, e = s[keep], e[keep]
-    out_s = np.concatenate(done_s) if done_s else np.zeros(0, np.intp)
-    out_e = np.concatenate(done_e) if done_e else np.zeros(0, np.intp)
-    order = np.argsort(out_s, kind="stable")
-    return out_s[order], out_e[order]
+    out_s, out_e = kernels.active().split(
+        _points(xy),
+        np.ascontiguousarray(starts, dtype=np.intp),
+        np.ascontiguousarray(stops, dtype=np.intp),
+        float(tol_m),
+        float(tol_per_m),
+        int(min_points),
+    )
+    return np.asarray(out_s), np.asarray(out_e)
+
+
+def _points(xy: FloatArray) -> FloatArray:
+    """(n, 2) points as the kernels take them: C-contiguous float64 (a copy only if not)."""
+    return np.ascontiguousarray(xy, dtype=np.float64).reshape(-1, 2)
+
+
+def _floats(values: FloatArray) -> FloatArray:
+    """(n,) values as the kernels take them: C-contiguous float64."""
+    return np.ascontiguousarray(values, dtype=np.float64)

@@ -6,9 +6,24 @@ import os
 from pathlib import Path
 
 import pytest
-from harness import free_port
+from support import free_port
 
 ROOT = Path(__file__).resolve().parent.parent
+
+
+def pytest_sessionstart(session: pytest.Session) -> None:
+    """Compile the estimator's kernels once, before any test: on a fresh clone the first process
+    to use them compiles for ~40 s of CPU, which would land in whichever daemon test starts first
+    and blow its deadlines. Later processes (every daemon a test starts) load the cache.
+
+    The cache lives outside the checkout, as the unit keeps it in its CacheDirectory: the
+    sandbox test checks that the daemon writes nowhere else, and a test run leaves no files in
+    the source tree. It outlives the run (numba recompiles a kernel whose source changed).
+    """
+    os.environ.setdefault("NUMBA_CACHE_DIR", f"/tmp/lidarloc-numba-cache-{os.getuid()}")
+    from estimator import kernels
+
+    kernels.warm_up()
 
 
 def shared_data_dir() -> Path | None:

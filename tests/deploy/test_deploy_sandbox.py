@@ -95,7 +95,15 @@ def check_sandbox(lines: list[str]) -> None:
     svc = parse_unit((DEPLOY / "lidarloc.service").read_text())["Service"]
     allowed = allowed_syscalls(svc["SystemCallFilter"])
     families = set(" ".join(svc["RestrictAddressFamilies"]).split())
-    assert svc["MemoryDenyWriteExecute"] == ["yes"]
+    # The estimator's compiled kernels (numba) need executable pages made at run time: the unit
+    # relaxes MemoryDenyWriteExecute for them, and keeps their cache in its CacheDirectory.
+    compiled = svc["MemoryDenyWriteExecute"] == ["no"]
+    if compiled:
+        env = dict(e.split("=", 1) for e in " ".join(svc["Environment"]).split())
+        cache_dirs = [f"/var/cache/{d}/" for d in " ".join(svc["CacheDirectory"]).split()]
+        assert any(env["NUMBA_CACHE_DIR"].startswith(d) for d in cache_dirs), env
+    else:
+        assert svc["MemoryDenyWriteExecute"] == ["yes"]
     text = "\n".join(lines)
 
     used = {m[1] for line in lines if (m := CALL.match(line))}
@@ -109,13 +117,19 @@ def check_sandbox(lines: list[str]) -> None:
         if re.search(r"\b(mmap|mprotect|pkey_mprotect)\(.*PROT_EXEC", line)
         and ("PROT_WRITE" in line or "mprotect(" in line)
     ]
-    assert wx == []
+    assert compiled or wx == []
     # ProcSubset=pid and ProtectProc=invisible leave only the process's own /proc entries. One
     # read outside them is glibc's: malloc opens /proc/sys/vm/overcommit_memory when it makes a
     # new arena (more threads allocating at once, as under load); under the unit the open fails
     # and malloc keeps its default, so it is allowed by its exact path.
     proc_paths = set(re.findall(r'\bopen(?:at)?\([^"]*"/proc/([^"]+)"', text))
     proc_paths.discard("sys/vm/overcommit_memory")
+    # libffi (under llvmlite, the compiled kernels' LLVM) looks in /proc/mounts for a place to map
+    # its trampolines; refused, it maps them anonymously, which MemoryDenyWriteExecute=no allows.
+    # LLVM also reads /proc/cpuinfo (counting cores); hidden, it falls back (x86 asks cpuid for
+    # the CPU it compiles for, so the kernels' cache, written under the unit, stays consistent).
+    if compiled:
+        proc_paths -= {"mounts", "cpuinfo"}
     proc_entries = {path.split("/")[0] for path in proc_paths}
     assert {
         e for e in proc_entries if e not in ("self", "thread-self") and not e.isdigit()
@@ -127,7 +141,7 @@ def check_sandbox(lines: list[str]) -> None:
         if re.search(r"O_WRONLY|O_RDWR|O_CREAT", line)
         and (m := re.search(r'\bopen(?:at)?\([^"]*"([^"]+)"', line))
     }
-    writable = ("/dev/", "/tmp/", "/run/lidarloc/", "/var/lib/lidarloc/")
+    writable = ("/dev/", "/tmp/", "/run/lidarloc/", "/var/lib/lidarloc/", "/var/cache/lidarloc/")
     assert sorted(p for p in written if not p.startswith(writable)) == []
     # DevicePolicy=closed: the standard pseudo devices and the DeviceAllow= ones, nothing else.
     opened = set(re.findall(r'\bopen(?:at)?\([^"]*"(/dev/[^"]+)"', text))
