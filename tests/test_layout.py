@@ -14,6 +14,8 @@ FORBIDDEN = {
     "protocol": {"daemon", "drivers", "estimator", "serial", "zenoh", "structlog"},
     "estimator": {"daemon", "drivers", "protocol", "serial", "zenoh", "structlog"},
     "drivers": {"daemon", "zenoh", "protocol"},
+    # Map files: numpy, PyYAML and estimator only (the daemon loads maps without gtsam).
+    "maps": {"daemon", "drivers", "protocol", "serial", "zenoh", "structlog", "gtsam"},
 }
 
 

@@ -61,6 +61,9 @@ class Map:
         keyframes: (k, 3) the optimised keyframe poses x, y, theta in the map frame.
         keyframe_stamps_ns: (k,) each keyframe's sensor time.
         keyframe_points: k arrays (p_i, 2) of each keyframe's scan points in its own frame.
+        corner_alpha_rad: (m, 2) the normal angles of each corner's two lines in the map frame
+            (their mean is the corner's bisector, what place recognition hashes); (0, 2) when
+            unknown (a map written without it).
     """
 
     grid: OccupancyGrid
@@ -71,6 +74,7 @@ class Map:
     keyframes: FloatArray = field(default_factory=lambda: _empty(3))
     keyframe_stamps_ns: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
     keyframe_points: tuple[FloatArray, ...] = ()
+    corner_alpha_rad: FloatArray = field(default_factory=lambda: _empty(2))
 
     @property
     def has_vectors(self) -> bool:
