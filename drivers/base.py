@@ -49,6 +49,9 @@ class BaseDriver(OpenClose):
         capture_path: record every byte read and written to this capture file.
         capture_notes: provenance items for the capture header (site, firmware, …).
         transport: use this transport instead of a `SerialTransport` (tests, TCP…).
+        clock_ns: the host clock reads are stamped with, Unix-epoch ns. The daemon passes one
+            that never steps (the monotonic clock plus a fixed epoch offset: a wall-clock step
+            back would hold every scan stamp for as long as the step).
     """
 
     model = "?"
@@ -65,12 +68,14 @@ class BaseDriver(OpenClose):
         capture_path: str | os.PathLike[str] | None = None,
         capture_notes: dict[str, str] | None = None,
         transport: Transport | None = None,
+        clock_ns: Callable[[], int] = time.time_ns,
     ) -> None:
         if stall_timeout_s <= 0 or reply_timeout_s <= 0:
             raise DriverConfigError("stall_timeout_s and reply_timeout_s must be positive")
         if not 0.0 <= coalesce_s <= 0.05:
             raise DriverConfigError(f"coalesce_s must be in [0, 0.05], got {coalesce_s}")
         self.coalesce_s = coalesce_s
+        self._clock_ns = clock_ns
         self._read_timeout_s = timeout_s
         self.port = port
         self.baud = baud
@@ -163,7 +168,7 @@ class BaseDriver(OpenClose):
             now_s = time.monotonic()
         self._last_byte_s = now_s
         self._stats.bytes_read += len(data)
-        scans = self._handle(data, time.time_ns())
+        scans = self._handle(data, self._clock_ns())
         if self._bytes_since_scan is not None:
             self._bytes_since_scan += len(data)
         if scans:

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import io
 import zipfile
+import zlib
 from pathlib import Path
 
 import numpy as np
@@ -70,7 +71,15 @@ def read_vectors(path: Path, grid: OccupancyGrid) -> Map:
         raise MapError(f"{path}: the map's vector layer is missing") from None
     except OSError as exc:
         raise MapError(f"{path}: cannot read the vector layer: {exc.strerror or exc}") from None
-    except (ValueError, zipfile.BadZipFile, EOFError):
+    except (
+        ValueError,
+        EOFError,
+        zipfile.BadZipFile,
+        zlib.error,  # a damaged deflated entry
+        NotImplementedError,  # an entry compressed by a method zipfile lacks
+        RuntimeError,  # an encrypted entry
+    ):
+        # Whatever the damage (the fuzzer found each of these), one readable MapError.
         raise MapError(f"{path}: not a lidarloc vector layer (.npz of arrays)") from None
     if str(arrays.get("format", "")) != FORMAT:
         raise MapError(f"{path}: not a lidarloc vector layer (format {FORMAT!r} expected)")
@@ -81,6 +90,8 @@ def read_vectors(path: Path, grid: OccupancyGrid) -> Map:
         a = arrays.get(key)
         if a is None:
             raise MapError(f"{path}: the vector layer lacks {key!r}")
+        if not isinstance(a, np.ndarray):  # np.load gives an entry not in .npy form as bytes
+            raise MapError(f"{path}: {key!r} is not an array")
         if a.ndim != 1 + len(tail) or a.shape[1:] != tail or a.dtype.kind != "f":
             raise MapError(
                 f"{path}: {key!r} must be (n, {', '.join(map(str, tail))}) floats, not {a.shape}"

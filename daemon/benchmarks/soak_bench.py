@@ -9,6 +9,13 @@ than dropping), so the daemon's reader sets the pace. The revolutions are K dist
 ones rendered once by the production encoder, played forwards then backwards (0..K-1, K-2..1, …)
 so that the motion reverses instead of teleporting.
 
+Odometry flows as on a robot (`--odometry-hz`, 50 by default; 0 turns it off): a publisher in
+this process plays the base, sending `Odometry` samples stamped with this host's clock on the
+daemon's `[odometry] key` (`source = "zenoh"`), so the odometry input, its track and the fusion
+run for the whole soak. The base drives a slow circle, which the replayed scans do not follow:
+the estimator fuses it or rejects it scan by scan, as it would a slipping wheel, and both counts
+are printed.
+
 Printed figures:
   * throughput: scans assembled by the daemon per second, poses published and received per second;
   * drops: scans superseded in the latest-only slot (by policy), and drops beyond the policy:
@@ -17,7 +24,10 @@ Printed figures:
     the first pose received: those published before the subscription reached the daemon were
     sent to nobody);
   * resident memory (VmRSS) of the daemon over time, and its growth after warm-up (the first
-    `--warmup` fraction of the scans), against the 5 MB aim.
+    `--warmup` fraction of the scans), against the 5 MB aim;
+  * open file descriptors and threads of the daemon over time (aim: flat);
+  * odometry samples sent, and what the daemon's odometry input received, accepted, dropped and
+    fused.
 """
 
 from __future__ import annotations
@@ -25,6 +35,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import subprocess
 import sys
 import tempfile
@@ -32,11 +43,70 @@ import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 from daemon.benchmarks.process import free_port, memory_mb, stop
 
 GROWTH_AIM_MB = 5.0
+_T = TypeVar("_T")
+
+
+def open_fds(pid: int) -> int:
+    """Open file descriptors of the process now."""
+    return len(os.listdir(f"/proc/{pid}/fd"))
+
+
+def thread_count(pid: int) -> int:
+    return len(os.listdir(f"/proc/{pid}/task"))
+
+
+class BasePublisher(threading.Thread):
+    """The robot base: `Odometry` samples at `rate_hz`, stamped with this host's clock, on `key`.
+
+    The pose drives a circle of radius 2 m at 0.2 m/s: well inside the daemon's speed limits, so
+    every sample is kept by the odometry input (none is "absurd").
+    """
+
+    def __init__(self, session: Any, key: str, rate_hz: float) -> None:
+        super().__init__(name="soak-base", daemon=True)
+        from protocol import Codec
+
+        self._publisher = session.declare_publisher(key)
+        self._codec = Codec()
+        self._period_s = 1.0 / rate_hz
+        self.sent = 0
+        self.stop_event = threading.Event()
+
+    def run(self) -> None:
+        from protocol.messages import Odometry
+
+        start_s = time.monotonic()
+        next_s = start_s
+        while not self.stop_event.is_set():
+            t_s = time.monotonic() - start_s
+            angle_rad = 0.1 * t_s  # 0.2 m/s on a 2 m radius
+            sample = Odometry(
+                stamp_ns=time.time_ns(),
+                x=2.0 * math.sin(angle_rad),
+                y=2.0 * (1.0 - math.cos(angle_rad)),
+                theta=angle_rad,
+                vx=0.2,
+                wz=0.1,
+            )
+            self._publisher.put(self._codec.encode(sample), encoding="application/json")
+            self.sent += 1
+            next_s += self._period_s
+            # Behind (a busy machine): skip ahead rather than burst, as a base's timer would.
+            next_s = max(next_s, time.monotonic())
+            self.stop_event.wait(max(0.0, next_s - time.monotonic()))
+
+    def close(self) -> None:
+        """Stop publishing (idempotent: called when the scans are through and on the way out)."""
+        if self.stop_event.is_set():
+            return
+        self.stop_event.set()
+        self.join(5.0)
+        self._publisher.undeclare()
 
 
 @dataclass
@@ -57,6 +127,29 @@ class SoakResult:
     warmup_scans: int = 0
     before_subscribed: int = 0  # poses published before our subscription reached the daemon
     estimator_ms_median: float = math.nan  # the daemon's own figure at the end of the run
+    # (s, scans, open descriptors, threads), sampled with the RSS
+    fd_samples: list[tuple[float, int, int, int]] = field(default_factory=list)
+    odometry_sent: int = 0
+    odometry: dict[str, Any] = field(default_factory=dict)  # the daemon's status.odometry
+    daemon_warnings: list[str] = field(default_factory=list)  # its log (level warning)
+
+    @property
+    def fds_warm(self) -> int:
+        warm = [fds for _, scans, fds, _ in self.fd_samples if scans >= self.warmup_scans]
+        return warm[0] if warm else -1
+
+    @property
+    def fds_final(self) -> int:
+        return self.fd_samples[-1][2] if self.fd_samples else -1
+
+    @property
+    def fds_max(self) -> int:
+        return max((fds for _, _, fds, _ in self.fd_samples), default=-1)
+
+    @property
+    def threads_range(self) -> tuple[int, int]:
+        threads = [n for _, _, _, n in self.fd_samples]
+        return (min(threads), max(threads)) if threads else (-1, -1)
 
     @property
     def lost_before_assembly(self) -> int:
@@ -134,10 +227,27 @@ class SoakResult:
                 {"t_s": round(t, 1), "scans": n, "rss_mb": round(mb, 2)}
                 for t, n, mb in _thin(self.rss_samples, 12)
             ],
+            "descriptors": {
+                "after_warmup": self.fds_warm,
+                "final": self.fds_final,
+                "max": self.fds_max,
+                "growth_after_warmup": self.fds_final - self.fds_warm,
+                "threads_min_max": list(self.threads_range),
+            },
+            "descriptors_over_time": [
+                {"t_s": round(t, 1), "scans": n, "fds": fds, "threads": threads}
+                for t, n, fds, threads in _thin(self.fd_samples, 12)
+            ],
+            "odometry": {"sent": self.odometry_sent, **self.odometry},
+            "daemon_warnings": {
+                "lines": len(self.daemon_warnings),
+                "first": self.daemon_warnings[:10],
+                "last": self.daemon_warnings[-10:] if len(self.daemon_warnings) > 10 else [],
+            },
         }
 
 
-def _thin(samples: list[tuple[float, int, float]], n: int) -> list[tuple[float, int, float]]:
+def _thin(samples: list[_T], n: int) -> list[_T]:
     if len(samples) <= n:
         return samples
     step = (len(samples) - 1) / (n - 1)
@@ -184,8 +294,11 @@ def run_soak(
     warmup: float = 0.1,
     sample_s: float = 0.5,
     timeout_s: float = 3600.0,
+    odometry_hz: float = 0.0,
 ) -> SoakResult:
     """Run the daemon on the soak device until `n_scans` revolutions are through; measure it.
+
+    With `odometry_hz` > 0 a base publishes wheel odometry at that rate throughout.
 
     Raises:
         RuntimeError: the daemon did not start or died, or the run exceeded `timeout_s`.
@@ -227,6 +340,7 @@ def run_soak(
         config.write_text(
             f'[robot]\nid = "soak"\n[lidar]\nmodel = "rplidar"\nport = "{device.path}"\n'
             f'[zenoh]\nlisten = ["{endpoint}"]\n[log]\nlevel = "warning"\nformat = "json"\n'
+            f'[odometry]\nsource = "{"zenoh" if odometry_hz > 0 else "none"}"\n'
         )
         log_path = Path(tmp, "daemon.log")
         with log_path.open("wb") as log:
@@ -236,6 +350,7 @@ def run_soak(
                 stderr=subprocess.STDOUT,
             )
         session = None
+        base: BasePublisher | None = None
         try:
             client = loopback_defaults("client", connect=[endpoint])
             cfg = zenoh.Config.from_json5(json.dumps(client))
@@ -250,30 +365,45 @@ def run_soak(
                         ) from None
                     time.sleep(0.1)
             sub = session.declare_subscriber("robots/soak/lidarloc/*", on_sample)
+            if odometry_hz > 0:
+                base = BasePublisher(session, keys.base_odom, odometry_hz)
+                base.start()
             while not device.streaming:  # the driver's start-up dialogue
                 if time.monotonic() > deadline or proc.poll() is not None:
                     raise RuntimeError("the daemon never started the scan")
                 time.sleep(0.01)
             started = time.monotonic()
             samples: list[tuple[float, int, float]] = []
+            fd_samples: list[tuple[float, int, int, int]] = []
             end_by = started + timeout_s
             while not device.done.is_set():
                 if proc.poll() is not None:
                     raise RuntimeError("the daemon died:\n" + log_path.read_text()[-2000:])
                 if time.monotonic() > end_by:
                     raise RuntimeError(f"soak exceeded {timeout_s} s")
-                samples.append((time.monotonic() - started, device.sent, memory_mb(proc.pid)[0]))
+                now_s, sent = time.monotonic() - started, device.sent
+                samples.append((now_s, sent, memory_mb(proc.pid)[0]))
+                fd_samples.append((now_s, sent, open_fds(proc.pid), thread_count(proc.pid)))
                 device.done.wait(sample_s)
             elapsed_s = _drain(proc.pid, session, keys.status, codec) - started
-            samples.append((time.monotonic() - started, device.sent, memory_mb(proc.pid)[0]))
+            now_s = time.monotonic() - started
+            samples.append((now_s, device.sent, memory_mb(proc.pid)[0]))
+            fd_samples.append((now_s, device.sent, open_fds(proc.pid), thread_count(proc.pid)))
+            if base is not None:
+                base.close()
             final = _query_status(session, keys.status, codec)
             time.sleep(0.3)  # the last poses in flight
             sub.undeclare()  # type: ignore[no-untyped-call]
         finally:
+            if base is not None:
+                base.close()
             if session is not None:
                 session.close()  # type: ignore[no-untyped-call]
             stop(proc)
             device.stop()
+        # The daemon logs at warning level here: every line is worth keeping (a reconnect, a
+        # dropped odometry sample), and its temporary folder is about to go.
+        warnings = log_path.read_text(errors="replace").splitlines()
 
     c = final.counters
     with lock:
@@ -293,6 +423,14 @@ def run_soak(
         warmup_scans=int(warmup * n_scans),
         before_subscribed=max(first_seq, 0),
         estimator_ms_median=final.estimator_ms_median,
+        fd_samples=fd_samples,
+        daemon_warnings=warnings,
+        odometry_sent=base.sent if base is not None else 0,
+        odometry={
+            k: getattr(final.odometry, k)
+            for k in ("state", "received", "accepted", "dropped", "fused", "lidar_rejected")
+        }
+        | {"dropped_by_reason": dict(final.odometry.dropped_by_reason)},
     )
 
 
@@ -328,11 +466,28 @@ def main(argv: list[str]) -> int:
         default=0.1,
         help="fraction of the scans before memory growth is measured",
     )
+    parser.add_argument(
+        "--odometry-hz",
+        type=float,
+        default=50.0,
+        help="wheel odometry published to the daemon at this rate (0: none)",
+    )
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     args = parser.parse_args(argv)
     if args.scans < 1 or args.distinct < 2 or not 0.0 <= args.warmup < 1.0:
         parser.error("need --scans ≥ 1, --distinct ≥ 2 and 0 ≤ --warmup < 1")
-    result = run_soak(args.scans, distinct=args.distinct, warmup=args.warmup)
+    if not 0.0 <= args.odometry_hz <= 1000.0:
+        parser.error("need 0 ≤ --odometry-hz ≤ 1000")
+    # A million scans take a while: sample memory and descriptors about 200 times in the run.
+    sample_s = min(5.0, max(0.5, args.scans / 1700.0 / 200.0))
+    result = run_soak(
+        args.scans,
+        distinct=args.distinct,
+        warmup=args.warmup,
+        sample_s=sample_s,
+        timeout_s=max(3600.0, args.scans / 100.0),
+        odometry_hz=args.odometry_hz,
+    )
     figures = result.as_dict()
     if args.json:
         print(json.dumps(figures))
@@ -365,6 +520,28 @@ def main(argv: list[str]) -> int:
         "  RSS over time:  "
         + "  ".join(f"{s['scans']}:{s['rss_mb']}" for s in figures["rss_over_time"])
     )
+    fd = figures["descriptors"]
+    print(
+        f"  descriptors: {fd['after_warmup']} after warm-up, {fd['final']} at the end "
+        f"(max {fd['max']}): growth {fd['growth_after_warmup']}; threads "
+        f"{fd['threads_min_max'][0]}..{fd['threads_min_max'][1]}"
+    )
+    print(
+        "  descriptors over time:  "
+        + "  ".join(f"{s['scans']}:{s['fds']}" for s in figures["descriptors_over_time"])
+    )
+    w = figures["daemon_warnings"]
+    if w["lines"]:
+        print(f"  the daemon's log: {w['lines']} warning lines; the first ones:")
+        for line in w["first"]:
+            print(f"    {line[:300]}")
+    o = figures["odometry"]
+    if o.get("sent"):
+        print(
+            f"  odometry: {o['sent']} samples sent, {o['received']} received, "
+            f"{o['accepted']} accepted, {o['dropped']} dropped {o['dropped_by_reason']}; "
+            f"fused on {o['fused']} scans, lidar rejected on {o['lidar_rejected']}"
+        )
     return 0
 
 
