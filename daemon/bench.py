@@ -15,7 +15,10 @@ BENCHMARKS: dict[str, str] = {
     "decode": "decode_bench:main",
     "daemon": "daemon_bench:main",
     "soak": "soak_bench:main",
+    "fuzz": "fuzz_bench:main",
+    "fleet": "fleet_bench:main",
     "tracking": "tracking_bench:main",
+    "localise": "localise_bench:main",
 }
 
 

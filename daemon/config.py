@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
-from typing import Annotated, Any, Literal
+from typing import Annotated, Literal
 
 import msgspec
 
@@ -189,6 +189,16 @@ class DaemonConfig(_Section, frozen=True, kw_only=True):
             raise ValueError("backoff_max_s must be >= backoff_min_s")
 
 
+class MapConfig(_Section, frozen=True, kw_only=True):
+    """[map] file: a map folder or its map.yaml (`map build`'s, or any ROS map_server map).
+
+    With a map, `pose` is in the `map` frame, `odom` carries the continuous odometry pose, and
+    the map's metadata is served on `robots/{robot}/lidarloc/map` (daemon/localisation.py).
+    """
+
+    file: str = ""
+
+
 class Config(_Section, frozen=True, kw_only=True):
     """The whole configuration, one field per TOML table."""
 
@@ -200,6 +210,7 @@ class Config(_Section, frozen=True, kw_only=True):
     log: LogConfig = msgspec.field(default_factory=LogConfig)
     daemon: DaemonConfig = msgspec.field(default_factory=DaemonConfig)
     odometry: OdometryConfig = msgspec.field(default_factory=OdometryConfig)
+    map: MapConfig = msgspec.field(default_factory=MapConfig)
 
 
 def odometry_source(config: Config) -> Literal["none", "zenoh"]:
@@ -284,6 +295,8 @@ def check_paths(config: Config) -> None:
         folder = Path(config.sim.link).parent
         if not folder.is_dir():
             raise ConfigError(f"sim.link {config.sim.link}: folder {folder} does not exist")
+    if config.map.file and not Path(config.map.file).exists():
+        raise ConfigError(f"map.file {config.map.file} does not exist")
 
 
 def _one_line(exc: Exception) -> str:
@@ -291,28 +304,11 @@ def _one_line(exc: Exception) -> str:
 
 
 def to_toml(config: Config) -> str:
-    """The configuration as a TOML document that `parse_config` reads back to an equal Config."""
-    lines: list[str] = []
-    for section, values in msgspec.to_builtins(config).items():
-        lines.append(f"[{section}]")
-        for key, value in values.items():
-            lines.append(f"{key} = {_toml_value(value)}")
-        lines.append("")
-    return "\n".join(lines)
+    """The configuration as a TOML document that `parse_config` reads back to an equal Config
+    (written by `tomli-w`; the mount is its own `[lidar.mount]` table)."""
+    import tomli_w
 
-
-def _toml_value(value: Any) -> str:
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, int | float):
-        return repr(value)
-    if isinstance(value, str):
-        return msgspec.json.encode(value).decode()  # a JSON string is a TOML basic string
-    if isinstance(value, list):
-        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
-    if isinstance(value, dict):
-        return "{ " + ", ".join(f"{k} = {_toml_value(v)}" for k, v in value.items()) + " }"
-    raise TypeError(f"no TOML form for {type(value).__name__}")
+    return tomli_w.dumps(msgspec.to_builtins(config))
 
 
 __all__ = [
@@ -322,6 +318,7 @@ __all__ = [
     "EstimatorConfig",
     "LidarConfig",
     "LogConfig",
+    "MapConfig",
     "Mount",
     "OdometryConfig",
     "RobotConfig",

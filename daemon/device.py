@@ -10,19 +10,36 @@ from __future__ import annotations
 
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
+from dataclasses import dataclass
 from functools import partial
 from typing import TYPE_CHECKING
 
 from daemon.config import Config, ConfigError, LidarConfig, odometry_key, sim_publishes_odometry
 from daemon.logging import get_logger
-from daemon.service import Device
 
 if TYPE_CHECKING:
     import zenoh
 
+    from drivers.driver import LidarDriver
     from drivers.fake import SimDevice
 
 log = get_logger(__name__)
+
+
+@dataclass(frozen=True, slots=True)
+class Device:
+    """How to reach the lidar: a driver factory, the port and the error meaning "reconnect".
+
+    `side_publisher`, when set, is called with the session once it is open and returns the
+    function that stops it: the embedded simulator's wheel odometry. (Zenoh appears here in type
+    hints only: choosing a device does not load it.)
+    """
+
+    make_driver: Callable[[], LidarDriver]
+    port: str
+    label: str
+    device_error: type[Exception]
+    side_publisher: Callable[[zenoh.Session], Callable[[], None]] | None = None
 
 
 def line_baud(lidar: LidarConfig) -> int:

@@ -21,7 +21,8 @@ import time
 from pathlib import Path
 from typing import Any
 
-EX_CONFIG = 78
+from daemon.cli import EX_CONFIG
+
 # The share of the relations (within the time span of the scans read) whose two stamps must be
 # scans of the log: a log's own relations all are; another log's hardly any.
 MIN_RELATIONS_ON_LOG = 0.5
@@ -67,10 +68,28 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="keep one scan in N (as a scanner N times slower would deliver them)",
     )
     parser.add_argument("--max-scans", type=int, default=0, help="stop after N scans (0 = all)")
-    parser.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    parser.add_argument("--quiet", action="store_true", help="no progress bar on stderr")
+    parser.add_argument(
+        "--mcap",
+        type=Path,
+        metavar="FILE",
+        help="also write the run as an MCAP recording Foxglove opens (needs lidarloc[mcap])",
+    )
+    parser.add_argument(
+        "--slam",
+        action="store_true",
+        help="score the map-build trajectory (loop closures, pose graph; needs lidarloc[map])",
+    )
+    from daemon import eval_map  # --map, --initial: localisation in a map
+
+    eval_map.add_arguments(parser)
 
 
 def run(args: argparse.Namespace) -> int:
+    if getattr(args, "map", None) is not None or getattr(args, "initial", None) is not None:
+        from daemon import eval_map
+
+        return eval_map.run(args)
     import numpy as np
 
     from drivers.carmen import LogError, iter_log, read_laser_offset, read_relations
@@ -88,7 +107,10 @@ def run(args: argparse.Namespace) -> int:
     if args.interlace > 1 and args.sweep_s == 0.0:
         print("lidarloc eval: --interlace needs the sweep time (--sweep-s)", file=sys.stderr)
         return 2
-    if args.relations is None and args.out is None:
+    if args.slam and args.mode != "robust":
+        print("lidarloc eval: --slam builds on the robust tracker's keyframes", file=sys.stderr)
+        return 2
+    if args.relations is None and args.out is None and args.mcap is None:
         print(
             "lidarloc eval: nothing to do: give --relations FILE to score the log against its "
             "ground truth, and/or --out FILE to write its trajectory",
@@ -103,6 +125,7 @@ def run(args: argparse.Namespace) -> int:
         return 1
 
     estimator = make_estimator(args.mode)
+    recorder = _slam_recorder(estimator) if args.slam else None
     track: OdometryTrack | None = None
     clock = _MonotonicClock()
     stamps: list[float] = []
@@ -111,7 +134,17 @@ def run(args: argparse.Namespace) -> int:
     odom_laser: list[tuple[float, float, float]] = []
     times_s: list[float] = []
     updated = fused = rejected = 0
-    started = time.monotonic()
+    from daemon.progress import log_scan_count, progress
+
+    bar = progress(
+        lambda: log_scan_count(args.log, limit=args.max_scans * args.every) // args.every,
+        desc=args.log.name,
+        unit="scan",
+        enabled=not (args.quiet or args.json),
+    )
+    mcap = _open_mcap(args) if args.mcap is not None else None
+    if mcap is False:
+        return EX_CONFIG
     try:
         scans = iter_log(args.log, sweep_s=args.sweep_s, interlace=args.interlace, stamp=args.stamp)
         for k, item in enumerate(scans):
@@ -135,6 +168,8 @@ def run(args: argparse.Namespace) -> int:
             estimate = estimator.update(scan, track)
             estimator.finish()
             times_s.append(time.perf_counter() - t0)
+            if recorder is not None:
+                recorder.observe(estimate)
             updated += estimate.updated
             fused += estimate.odometry_fused
             rejected += estimate.lidar_rejected
@@ -143,19 +178,32 @@ def run(args: argparse.Namespace) -> int:
             poses.append((p.x_m, p.y_m, p.theta_rad))
             odom_laser.append((o.x_m, o.y_m, o.theta_rad))
             n = len(stamps)
-            if not args.quiet and n % 2000 == 0:
-                print(f"  {n} scans, {time.monotonic() - started:.0f} s", file=sys.stderr)
+            bar.update()
+            if mcap:
+                mcap.add(scan, estimate, offset)
             if args.max_scans and n >= args.max_scans:
                 break
     except (OSError, EOFError, LogError) as exc:
         print(f"lidarloc eval: {exc}", file=sys.stderr)
         return 1
+    finally:
+        bar.close()
+        if mcap:
+            mcap.__exit__(None, None, None)
     if not stamps:
         print(f"lidarloc eval: {args.log}: no FLASER or ROBOTLASER1 line", file=sys.stderr)
         return 1
 
     stamps_a = np.array(stamps)
     poses_a = np.array(poses)
+    slam: dict[str, Any] | None = None
+    if recorder is not None:
+        from daemon.map_cmd import slam_trajectory
+
+        poses_a, slam = slam_trajectory(recorder)
+        if not slam:
+            return EX_CONFIG
+        poses = [tuple(p) for p in poses_a.tolist()]
     if not np.all(np.isfinite(poses_a)):
         print("lidarloc eval: the estimator produced a non-finite pose", file=sys.stderr)
         return 1
@@ -207,13 +255,47 @@ def run(args: argparse.Namespace) -> int:
             "missing_relations": missing,
             "odometry": {"local": block(odo_local), "all": block(odo_all)},
         }
+    if slam:
+        result["slam"] = slam
     if args.out:
         result["out"] = str(args.out)
+    if mcap:
+        result["mcap"] = {"file": str(args.mcap), "messages": mcap.counts}
     if args.json:
         print(json.dumps(result))
     else:
         print(_table(result))
     return 0
+
+
+def _open_mcap(args: argparse.Namespace) -> Any:
+    """The `--mcap` recording, open (daemon.mcap_out.LogRecording), or False when it cannot be
+    (the reason printed: the extra missing, the file not writable)."""
+    from daemon.mcap_out import LogRecording
+    from daemon.plots.source import SourceError, load_map_dir
+
+    name = args.log.name.removesuffix(".gz").removesuffix(".clf").removesuffix(".log")
+    try:
+        # With `--map DIR` (localisation in a map), the map goes in as a grid too.
+        map_dir = getattr(args, "map", None)
+        map_ = load_map_dir(Path(map_dir)) if map_dir else None
+        return LogRecording(args.mcap, robot=name or "log", mode=args.mode, map_=map_).__enter__()
+    except ImportError:
+        print(
+            "lidarloc eval: --mcap needs foxglove-sdk: pip install 'lidarloc[mcap]'",
+            file=sys.stderr,
+        )
+        return False
+    except (OSError, SourceError) as exc:
+        print(f"lidarloc eval: {exc}", file=sys.stderr)
+        return False
+
+
+def _slam_recorder(estimator: Any) -> Any:
+    """The map builder's recorder of the tracker's keyframes (`--slam`)."""
+    from estimator.mapping.builder import Recorder
+
+    return Recorder(estimator)
 
 
 def _relations_off_the_log(log_stamps_s: Any, relations: Any) -> str:
@@ -264,7 +346,10 @@ def _table(r: dict[str, Any]) -> str:
     ]
     if "local" not in r:
         lines.pop()  # no relations: no score table
-        lines.append(f"trajectory written to {r['out']}")
+        if "out" in r:
+            lines.append(f"trajectory written to {r['out']}")
+        if "mcap" in r:
+            lines.append(f"recording written to {r['mcap']['file']}")
         return "\n".join(lines)
     rows = [
         ("local ≤ 5 s", r["local"]),
@@ -280,6 +365,13 @@ def _table(r: dict[str, Any]) -> str:
         )
     if r["missing_relations"]:
         lines.append(f"({r['missing_relations']} relations outside the scans processed)")
+    if "slam" in r:
+        s = r["slam"]
+        lines.append(
+            f"slam: the optimised trajectory above: {s['keyframes']} keyframes, "
+            f"{s['closures_kept']} closures kept, {s['closures_rejected']} rejected, "
+            f"{s['seconds']} s"
+        )
     return "\n".join(lines)
 
 

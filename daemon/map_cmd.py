@@ -18,7 +18,7 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
-EX_CONFIG = 78
+from daemon.cli import EX_CONFIG
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

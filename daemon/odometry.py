@@ -52,6 +52,9 @@ class OdometryInput:
         codec: decodes the payloads.
         clock_ns: this host's Unix-epoch clock (injected by tests).
         monotonic_s: this host's monotonic clock (injected by tests).
+        to_steady_ns: brings a sample's wall-clock stamp onto the clock the scans are stamped
+            with (`daemon.wallclock.EpochClock.to_steady_ns`: after a wall-clock step the two
+            differ by the step); the identity by default.
     """
 
     def __init__(
@@ -65,8 +68,10 @@ class OdometryInput:
         codec: Codec | None = None,
         clock_ns: Callable[[], int] = time.time_ns,
         monotonic_s: Callable[[], float] = time.monotonic,
+        to_steady_ns: Callable[[int], int] | None = None,
     ) -> None:
         self.key = key
+        self._to_steady_ns = to_steady_ns
         self.config = config
         self._codec = codec or Codec()
         self._clock_ns = clock_ns
@@ -130,10 +135,14 @@ class OdometryInput:
             self._log_drop(CLOCK_OFFSET, offset_s=round(offset_s, 3))
             return CLOCK_OFFSET
         pose = Pose2(message.x, message.y, message.theta)
+        # the base's stamp is on the wall clock, as `clock_ns`; the track is on the scans' clock
+        stamp_ns = message.stamp_ns
+        if self._to_steady_ns is not None:
+            stamp_ns = self._to_steady_ns(stamp_ns)
         with self._lock:
             self._received += 1
             restarts = self._track.restarts
-            reason = self._track.add(message.stamp_ns, pose)
+            reason = self._track.add(stamp_ns, pose)
             restarted = self._track.restarts != restarts
             if reason is None:
                 self._last_accepted_s = self._monotonic_s()

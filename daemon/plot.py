@@ -18,11 +18,12 @@ import sys
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from daemon.cli import EX_CONFIG
+
 if TYPE_CHECKING:
     from daemon.plots.draw import Drawn
     from estimator.scan import FloatArray
 
-EX_CONFIG = 78
 EXTRA_HINT = "lidarloc plot: matplotlib is not installed: pip install 'lidarloc[plot]'"
 
 

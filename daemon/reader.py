@@ -13,38 +13,20 @@ import threading
 import time
 from collections import deque
 from collections.abc import Callable
-from typing import Any, Protocol
+from dataclasses import fields
 
 from daemon.config import DaemonConfig
 from daemon.logging import get_logger
 from daemon.slot import LatestSlot
+from drivers.driver import LidarDriver
+from drivers.stats import DriverStats
 from estimator.scan import Scan
 
 log = get_logger(__name__)
 
-# DriverStats fields summed into the daemon's counters (they restart with each driver object).
-STAT_FIELDS = (
-    "frames",
-    "bad_checksum",
-    "resyncs",
-    "bytes_skipped",
-    "rejected",
-    "bytes_read",
-    "scans",
-    "scans_dropped",
-)
-
-
-class Driver(Protocol):
-    """What the reader needs of a `drivers.driver.LidarDriver`."""
-
-    def open(self) -> None: ...
-    def close(self) -> None: ...
-    def read_scans(self) -> list[Scan]: ...
-    @property
-    def stats(self) -> Any: ...
-    @property
-    def info(self) -> dict[str, str]: ...
+# DriverStats fields summed into the daemon's counters (they restart with each driver object);
+# `opens` is not one: the reader counts its own opens, a driver's restarts with it.
+STAT_FIELDS = tuple(f.name for f in fields(DriverStats) if f.name != "opens")
 
 
 class Reader:
@@ -61,7 +43,7 @@ class Reader:
 
     def __init__(
         self,
-        make_driver: Callable[[], Driver],
+        make_driver: Callable[[], LidarDriver],
         slot: LatestSlot[Scan],
         port: str,
         cfg: DaemonConfig,
@@ -74,7 +56,7 @@ class Reader:
         self._cfg = cfg
         self._stop = stop
         self._device_error = device_error
-        self._driver: Driver | None = None
+        self._driver: LidarDriver | None = None
         self._closed_totals: dict[str, int] = dict.fromkeys(STAT_FIELDS, 0)
         self._scan_times_s: deque[float] = deque(maxlen=64)
         # Read by other threads:
@@ -149,7 +131,7 @@ class Reader:
         self.device_open = True
         self.opens += 1
         self.opened_at_s = time.monotonic()
-        self.device_info = dict(getattr(driver, "info", {}) or {})
+        self.device_info = dict(driver.info)
         log.info("device_opened", port=self._port, opens=self.opens, info=self.device_info)
         return True
 
@@ -189,27 +171,27 @@ class Reader:
             self._accumulate(driver)
             self._safe_close(driver)
 
-    def _safe_close(self, driver: Driver) -> None:
+    def _safe_close(self, driver: LidarDriver) -> None:
         try:
             driver.close()
         except Exception as exc:  # closing a vanished device may fail; it is closed either way
             log.debug("device_close_failed", error=str(exc))
 
-    def _accumulate(self, driver: Driver) -> None:
-        stats = getattr(driver, "stats", None)
+    def _accumulate(self, driver: LidarDriver) -> None:
+        stats = driver.stats
         for name in STAT_FIELDS:
-            self._closed_totals[name] += int(getattr(stats, name, 0) or 0)
+            self._closed_totals[name] += int(getattr(stats, name))
 
     # -- read by other threads ---------------------------------------------------------------
 
     def totals(self) -> dict[str, int]:
         """Driver counters since the daemon started, across every device (re)open."""
         totals = dict(self._closed_totals)
-        driver = self._driver
-        stats = getattr(driver, "stats", None) if driver is not None else None
-        if stats is not None:
+        driver = self._driver  # one read: the reader thread may drop it meanwhile
+        if driver is not None:
+            stats = driver.stats
             for name in STAT_FIELDS:
-                totals[name] += int(getattr(stats, name, 0) or 0)
+                totals[name] += int(getattr(stats, name))
         return totals
 
     def scan_rate_hz(self, window_s: float = 2.0) -> float:

@@ -20,9 +20,10 @@ import argparse
 import sys
 from pathlib import Path
 
+from daemon.cli import EX_CONFIG
+
 DEFAULT_CONNECT = "tcp/127.0.0.1:7447"
 DEFAULT_KEY = "robots/*/lidarloc/**"
-EX_CONFIG = 78
 RETRY_S = 0.5
 QUEUE_MAX = 10_000  # samples waiting for the writer; beyond, the newest are dropped and counted
 

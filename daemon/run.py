@@ -10,13 +10,12 @@ from __future__ import annotations
 
 import argparse
 import sys
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, NoReturn
+
+from daemon.cli import EX_CONFIG, version
 
 if TYPE_CHECKING:
     from daemon.config import Config
-    from daemon.service import Daemon
-
-EX_CONFIG = 78
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -42,10 +41,28 @@ def run(args: argparse.Namespace) -> int:
         return 0
     try:
         check_paths(config)
-        return _serve(config)
+        code = _serve(config)
     except ConfigError as exc:
         print(f"lidarloc: {exc}", file=sys.stderr)
         return EX_CONFIG
+    _exit_at_once(code)
+
+
+def _exit_at_once(code: int) -> NoReturn:
+    """Leave without the interpreter's teardown: the daemon has shut down and closed everything.
+
+    Tearing down what a daemon has loaded (Zenoh's runtime, numpy, numba's LLVM) is CPU work in
+    the main thread (no system call for seconds under strace) that took 1 to 2.7 s on a loaded
+    2-core machine after a shutdown of 0.1 s, and broke the promise of an exit within 2 s of
+    SIGTERM (systemd's stop; tests/daemon/test_lifecycle.py).
+    """
+    import logging
+    import os
+
+    logging.shutdown()
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(code)
 
 
 def _serve(config: Config) -> int:
@@ -55,11 +72,10 @@ def _serve(config: Config) -> int:
 
     import zenoh
 
-    from daemon.cli import _version
     from daemon.config import ConfigError
     from daemon.device import open_device_source
     from daemon.logging import configure_logging, get_logger
-    from daemon.service import Daemon
+    from daemon.service import Daemon, build_estimator
     from daemon.zenoh_session import SessionError, session_config
 
     configure_logging(config.log.level, config.log.format)
@@ -78,9 +94,12 @@ def _serve(config: Config) -> int:
     signal.signal(signal.SIGINT, on_signal)
     try:
         with open_device_source(config) as device:
-            daemon = Daemon(config, device, stop, _version())
+            estimator = build_estimator(config.estimator)
             if os.environ.get("LIDARLOC_TEST_HOOKS") == "1":
-                _install_test_hooks(daemon)
+                from daemon.hooks import install_test_hooks
+
+                estimator = install_test_hooks(estimator, stop)
+            daemon = Daemon(config, device, stop, version(), estimator=estimator)
             return daemon.serve()
     except ConfigError:
         raise
@@ -88,12 +107,3 @@ def _serve(config: Config) -> int:
         print(f"lidarloc: {exc}", file=sys.stderr)
         log.error("session_failed", error=str(exc))
         return 1
-
-
-def _install_test_hooks(daemon: Daemon) -> None:
-    """Fault injection for tests, only with LIDARLOC_TEST_HOOKS=1: SIGUSR1 hangs the worker
-    (it stops making progress, as if the estimator were stuck), SIGUSR2 releases it."""
-    import signal
-
-    signal.signal(signal.SIGUSR1, lambda *_: daemon.worker.hang.set())
-    signal.signal(signal.SIGUSR2, lambda *_: daemon.worker.hang.clear())

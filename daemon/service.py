@@ -20,18 +20,21 @@ import time
 from collections.abc import Callable, Iterable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any, TypeVar
 
+import msgspec
 import zenoh
 
 from daemon import sdnotify
 from daemon.config import Config, EstimatorConfig, odometry_key, odometry_source
+from daemon.device import Device
 from daemon.frames import MountTransform
 from daemon.logging import get_logger
 from daemon.odometry import OdometryInput
-from daemon.reader import Driver, Reader
+from daemon.reader import Reader
 from daemon.slot import LatestSlot
-from daemon.worker import Worker
+from daemon.wallclock import EpochClock
+from daemon.worker import SetPoseTicket, Worker
 from daemon.zenoh_session import error_text, open_session, session_dict
 from estimator import Estimator, make_estimator
 from estimator.scan import Scan
@@ -42,6 +45,7 @@ from protocol.messages import (
     Corners,
     Counters,
     ErrorReply,
+    LocalizationStatus,
     OdometryState,
     OdometryStatus,
     Pose,
@@ -51,7 +55,12 @@ from protocol.messages import (
     ZenohStatus,
 )
 
+if TYPE_CHECKING:
+    from daemon.localisation import MapLocalisation
+    from drivers.driver import LidarDriver
+
 log = get_logger(__name__)
+_Stamped = TypeVar("_Stamped", Pose, Corners)  # a message published with its scan's stamp
 
 MAX_REQUEST_BYTES = 4096  # a set_pose request is ~50 bytes; anything far bigger is refused unread
 JOIN_TIMEOUT_S = 1.5  # shutdown must finish within 2 s of SIGTERM
@@ -62,21 +71,20 @@ LINK_CHECK_PERIOD_S = 0.5  # how often the session's links to routers and peers 
 # A router restart takes a second or two and the session retries every second at most: only a
 # longer outage (or a router never reached since start) is worth a warning.
 UNREACHABLE_WARN_S = 3.0
+# A set_pose is answered once the first pose from the new position is published (one scan,
+# 0.1 s at 10 Hz). With no scan for this long (no device, a stalled one) it is answered anyway,
+# "not applied yet": it stays queued and applies at the next scan.
+SET_POSE_REPLY_S = 1.0
 
 
-@dataclass(frozen=True, slots=True)
-class Device:
-    """How to reach the lidar: a driver factory, the port and the error meaning "reconnect".
+@dataclass(eq=False, slots=True)
+class _WaitingSetPose:
+    """A set_pose query kept open until its pose is published (or SET_POSE_REPLY_S passes)."""
 
-    `side_publisher`, when set, is called with the session once it is open and returns the
-    function that stops it: the embedded simulator's wheel odometry.
-    """
-
-    make_driver: Callable[[], Driver]
-    port: str
-    label: str
-    device_error: type[Exception]
-    side_publisher: Callable[[zenoh.Session], Callable[[], None]] | None = None
+    query: zenoh.Query
+    reply: SetPoseReply  # the accepted pose; `applied` and `seq` are filled in when answering
+    deadline_s: float
+    ticket: SetPoseTicket | None = None
 
 
 def build_estimator(config: EstimatorConfig) -> Estimator:
@@ -101,23 +109,37 @@ class Daemon:
         device: the lidar to read.
         stop: set (by a signal handler) to shut down.
         version: reported in status.
+        estimator: the worker's estimator; by default `build_estimator(config.estimator)`.
     """
 
-    def __init__(self, config: Config, device: Device, stop: threading.Event, version: str) -> None:
+    def __init__(
+        self,
+        config: Config,
+        device: Device,
+        stop: threading.Event,
+        version: str,
+        estimator: Estimator | None = None,
+        clock: EpochClock | None = None,
+    ) -> None:
         self.config = config
         self.device = device
+        # Scans are stamped on the monotonic clock (plus a fixed epoch), published stamps on
+        # the wall clock: a wall-clock step moves the published epoch once, never a pose.
+        self.clock = clock or EpochClock()
         self.stop = stop
         self.version = version
         self.keys = robot_keys(config.robot.id)
         self.codec = Codec(config.zenoh.encoding)
         self.started_s = time.monotonic()
-        self.publish_errors = 0
+        # Counted by the worker (poses, corners) and the main thread (status): `+=` is not atomic.
+        self._publish_errors_lock = threading.Lock()
+        self._publish_errors = 0
         self.stopping = False
         self._slot: LatestSlot[Scan] = LatestSlot()
         mount = config.lidar.mount
         mount_pose = Pose2(mount.x, mount.y, mount.yaw)
         self.reader = Reader(
-            device.make_driver, self._slot, device.port, config.daemon, stop, device.device_error
+            self._make_driver, self._slot, device.port, config.daemon, stop, device.device_error
         )
         self.odometry: OdometryInput | None = None
         if odometry_source(config) == "zenoh":
@@ -130,15 +152,22 @@ class Daemon:
                 max_speed_mps=2.0 * config.estimator.max_speed_mps,
                 max_yaw_rate_rps=2.0 * config.estimator.max_yaw_rate_rps,
                 codec=self.codec,
+                to_steady_ns=self.clock.to_steady_ns,
             )
+        self.localisation: MapLocalisation | None = None
+        if config.map.file:
+            from daemon.localisation import MapLocalisation
+
+            self.localisation = MapLocalisation(config, self.keys, self.codec)
         self.worker = Worker(
             config.robot.id,
-            build_estimator(config.estimator),
+            estimator if estimator is not None else build_estimator(config.estimator),
             self._slot,
             MountTransform(mount_pose),
             self._publish_scan,
             stop,
             self.odometry,
+            localisation=self.localisation,
         )
         self._pose_pub: Any = None
         self._corners_pub: Any = None
@@ -154,6 +183,13 @@ class Daemon:
         self._session: zenoh.Session | None = None
         self._unlinked_since_s: float | None = None  # since when `connect` is unreachable
         self._unreachable_warned = False
+        self._set_pose_lock = threading.Lock()  # the Zenoh, worker and main threads answer
+        self._waiting_set_poses: list[_WaitingSetPose] = []
+
+    def _make_driver(self) -> LidarDriver:
+        """The device's driver, stamping its reads with the daemon's steady epoch clock."""
+        factory: Callable[..., LidarDriver] = self.device.make_driver  # make_driver(**options)
+        return factory(clock_ns=self.clock.now_ns)
 
     # -- lifetime ------------------------------------------------------------------------------
 
@@ -198,6 +234,11 @@ class Daemon:
         token = session.liveliness().declare_token(self.keys.alive)
         if self.odometry is not None:
             self.odometry.declare(session)
+        undeclare_map = (
+            self.localisation.declare(session, self._on_wall_clock)
+            if self.localisation is not None
+            else None
+        )
         stop_side = self.device.side_publisher(session) if self.device.side_publisher else None
         threads = [
             threading.Thread(target=self.reader.run, name="lidarloc-reader", daemon=True),
@@ -218,9 +259,12 @@ class Daemon:
                 thread.join(JOIN_TIMEOUT_S / len(threads))
                 if thread.is_alive():
                     log.warning("thread_not_joined", thread=thread.name)
+            self._answer_waiting_set_poses(math.inf)
             self._publish_status()  # the last word: state "stopping"
             if stop_side is not None:
                 stop_side()
+            if undeclare_map is not None:
+                undeclare_map()
             if self.odometry is not None:
                 self.odometry.undeclare()
             token.undeclare()  # type: ignore[no-untyped-call]
@@ -252,6 +296,9 @@ class Daemon:
         next_link_check_s = time.monotonic()
         while not self.stop.wait(0.05):
             now_s = time.monotonic()
+            if self.clock.check() is not None:  # logged there, once
+                next_status_s = now_s  # and in the next status, at once
+            self._answer_waiting_set_poses(now_s)
             if now_s >= next_link_check_s:
                 next_link_check_s = now_s + LINK_CHECK_PERIOD_S
                 if self._watch_links(now_s):
@@ -383,26 +430,48 @@ class Daemon:
             pipeline_ms_p99=pipeline_p99_ms,
             odometry=self.odometry.status() if self.odometry is not None else OdometryStatus(),
             zenoh=self.zenoh_status,
+            clock_steps=self.clock.steps,
+            clock_step_s=round(self.clock.last_step_s, 6),
+            localization=(
+                self.localisation.status()
+                if self.localisation is not None
+                else LocalizationStatus()
+            ),
         )
 
     # -- publishing (worker and main thread) ---------------------------------------------------
 
     def _publish_scan(self, pose: Pose, corners: Corners) -> None:
         try:
+            pose, corners = self._on_wall_clock(pose), self._on_wall_clock(corners)
             self._pose_pub.put(self.codec.encode(pose))
             self._corners_pub.put(self.codec.encode(corners))
         except (CodecError, zenoh.ZError) as exc:
-            self.publish_errors += 1
+            self._count_publish_error()
             log.warning("publish_failed", error=error_text(exc), seq=pose.seq)
+
+    @property
+    def publish_errors(self) -> int:
+        """Messages that could not be encoded or put, since start (any thread)."""
+        with self._publish_errors_lock:
+            return self._publish_errors
+
+    def _count_publish_error(self) -> None:
+        with self._publish_errors_lock:
+            self._publish_errors += 1
 
     def _publish_status(self, state: State | None = None) -> None:
         try:
             self._status_pub.put(self.codec.encode(self.status(state)))
         except (CodecError, zenoh.ZError) as exc:
-            self.publish_errors += 1
+            self._count_publish_error()
             log.warning("status_publish_failed", error=error_text(exc))
 
     # -- queryables (Zenoh's callback threads: quick, never raising) ---------------------------
+
+    def _on_wall_clock(self, message: _Stamped) -> _Stamped:
+        """`message` with its stamp (the scan's, on the steady clock) on the wall clock."""
+        return msgspec.structs.replace(message, stamp_ns=self.clock.to_wall_ns(message.stamp_ns))
 
     def _on_pose_query(self, query: zenoh.Query) -> None:
         with query:
@@ -410,6 +479,7 @@ class Daemon:
             if pose is None:
                 self._reply_error(query, "no pose yet")
             else:
+                pose = self._on_wall_clock(pose)
                 self._reply(query, self.keys.pose, self.codec.encode(pose))
 
     def _on_status_query(self, query: zenoh.Query) -> None:
@@ -417,25 +487,69 @@ class Daemon:
             self._reply(query, self.keys.status, self.codec.encode(self.status()))
 
     def _on_set_pose(self, query: zenoh.Query) -> None:
-        with query:
-            payload = query.payload
-            if payload is None:
+        payload = query.payload
+        if payload is None:
+            with query:
                 self._reply_error(query, 'missing payload: send {"x": m, "y": m, "theta": rad}')
-                return
-            data = payload.to_bytes()
-            if len(data) > MAX_REQUEST_BYTES:
+            return
+        data = payload.to_bytes()
+        if len(data) > MAX_REQUEST_BYTES:
+            with query:
                 self._reply_error(query, f"payload of {len(data)} bytes is too large")
-                return
-            try:
-                request = self.codec.decode_set_pose(data, query.encoding or "")
-            except CodecError as exc:
+            return
+        try:
+            request = self.codec.decode_set_pose(data, query.encoding or "")
+        except CodecError as exc:
+            with query:
                 self._reply_error(query, f"bad set_pose request: {exc}")
-                return
-            theta = wrap_angle(request.theta)
-            self.worker.request_set_pose(Pose2(request.x, request.y, theta))
-            log.info("set_pose", x=request.x, y=request.y, theta=theta)
-            reply = SetPoseReply(robot=self.config.robot.id, x=request.x, y=request.y, theta=theta)
-            self._reply(query, self.keys.set_pose, self.codec.encode(reply))
+            return
+        if self.stopping:  # the worker is gone: nothing would ever apply or answer it
+            with query:
+                self._reply_error(query, "the daemon is stopping: set_pose not applied")
+            return
+        theta = wrap_angle(request.theta)
+        reply = SetPoseReply(robot=self.config.robot.id, x=request.x, y=request.y, theta=theta)
+        # Answered later, without blocking this Zenoh thread: when the worker has published
+        # the first pose from there (it calls back), or by the main loop at the deadline.
+        waiting = _WaitingSetPose(query, reply, time.monotonic() + SET_POSE_REPLY_S)
+        with self._set_pose_lock:
+            self._waiting_set_poses.append(waiting)
+        log.info("set_pose", x=request.x, y=request.y, theta=theta)
+        waiting.ticket = self.worker.request_set_pose(
+            Pose2(request.x, request.y, theta),
+            on_done=lambda ticket: self._answer_set_pose(waiting, ticket),
+        )
+        # Not `with query` around it all: the query is dropped (its final reply sent) when it
+        # is answered, so only the refusals above drop it here.
+
+    def _answer_waiting_set_poses(self, now_s: float) -> None:
+        """Answer the set_poses whose deadline passed (all of them at shutdown: `inf`)."""
+        with self._set_pose_lock:
+            due = [w for w in self._waiting_set_poses if now_s >= w.deadline_s]
+        for waiting in due:
+            self._answer_set_pose(waiting, waiting.ticket)
+
+    def _answer_set_pose(self, waiting: _WaitingSetPose, ticket: SetPoseTicket | None) -> None:
+        """Reply to a waiting set_pose once (whichever thread comes first) and drop its query."""
+        with self._set_pose_lock:
+            if waiting not in self._waiting_set_poses:
+                return  # already answered
+            self._waiting_set_poses.remove(waiting)
+        query = waiting.query
+        try:
+            if ticket is not None and ticket.superseded:
+                self._reply_error(query, "superseded by a later set_pose before a scan took it")
+            elif self.stopping and (ticket is None or ticket.seq is None):
+                self._reply_error(query, "the daemon is stopping: set_pose not applied")
+            else:
+                seq = ticket.seq if ticket is not None else None
+                applied = seq is not None
+                reply = msgspec.structs.replace(
+                    waiting.reply, applied=applied, seq=seq if seq is not None else -1
+                )
+                self._reply(query, self.keys.set_pose, self.codec.encode(reply))
+        finally:
+            query.drop()  # type: ignore[no-untyped-call]
 
     def _reply(self, query: zenoh.Query, key: str, data: bytes) -> None:
         try:

@@ -25,6 +25,8 @@ from collections.abc import Callable
 from types import FrameType
 from typing import TYPE_CHECKING
 
+from daemon.cli import EX_CONFIG
+
 if TYPE_CHECKING:
     from drivers.fake import Faults, PtyDevice, SimDevice
 
@@ -115,7 +117,7 @@ def run(args: argparse.Namespace) -> int:
             capture = read_capture(args.replay)
         except (OSError, DriverConfigError) as exc:
             print(f"lidarloc sim: cannot replay {args.replay}: {exc}", file=sys.stderr)
-            return 78
+            return EX_CONFIG
         device = ReplayDevice(capture, pace=not args.fast, link=args.link, faults=faults)
     else:
         try:
@@ -134,7 +136,7 @@ def run(args: argparse.Namespace) -> int:
         device.start()
     except OSError as exc:
         print(f"lidarloc sim: cannot create the device: {exc}", file=sys.stderr)
-        return 78
+        return EX_CONFIG
     stop_odometry = None
     try:
         if args.odometry:
@@ -142,7 +144,7 @@ def run(args: argparse.Namespace) -> int:
                 stop_odometry = _start_odometry(args, device)
             except (ValueError, RuntimeError) as exc:
                 print(f"lidarloc sim: {exc}", file=sys.stderr)
-                return 78
+                return EX_CONFIG
         print(device.path, flush=True)
         while not done.wait(0.2):
             pass

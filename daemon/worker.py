@@ -1,8 +1,10 @@
 """The worker thread: scan → estimator → robot pose and corners → published messages.
 
 The estimator is used from this thread only. Requests from other threads (set_pose) are queued
-and applied before the next scan. A pose that is not finite is never published: the estimator is
-reset to the last good pose and the next pose is flagged `discontinuity`.
+and applied before the next scan; each gets a `SetPoseTicket` that says, once the first pose from
+the requested position is published (and is `latest_pose`), which `seq` that pose has. A pose
+that is not finite is never published: the estimator is reset to the last good pose and the next
+pose is flagged `discontinuity`.
 """
 
 from __future__ import annotations
@@ -12,6 +14,7 @@ import threading
 import time
 from collections import deque
 from collections.abc import Callable
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -24,9 +27,39 @@ from estimator.scan import Scan
 from estimator.types import Pose2, PoseEstimate, wrap_angle
 from protocol.messages import Corner, Corners, Pose, PoseSource
 
+if TYPE_CHECKING:
+    from daemon.localisation import MapLocalisation
+
 log = get_logger(__name__)
 
 NON_FINITE = "estimator produced a non-finite pose"
+
+
+class SetPoseTicket:
+    """A set_pose request on its way through the worker; `done` is set (and `on_done` called, on
+    the worker's or the requesting thread) exactly once, when it is settled:
+
+    - `seq` is the seq of the first pose published from the requested position (it is the
+      worker's `latest_pose` by then), or
+    - `superseded`: a later request replaced it before a scan took it; it never applies.
+
+    A scan whose update fails does not settle it: the request is applied again at the next scan.
+    """
+
+    def __init__(
+        self, robot_pose: Pose2, on_done: Callable[[SetPoseTicket], None] | None = None
+    ) -> None:
+        self.robot_pose = robot_pose
+        self.seq: int | None = None
+        self.superseded = False
+        self.done = threading.Event()
+        self._on_done = on_done
+
+    def _settle(self, seq: int | None) -> None:
+        self.seq, self.superseded = seq, seq is None
+        self.done.set()
+        if self._on_done is not None:
+            self._on_done(self)
 
 
 class Worker:
@@ -40,6 +73,7 @@ class Worker:
         publish: called with (pose, corners) for each scan, on this thread.
         stop: set to end `run` within about 0.1 s.
         odometry: the wheel odometry input, if any: its snapshot goes into each update.
+        localisation: with a map, the localiser the poses go through (`daemon.localisation`).
     """
 
     def __init__(
@@ -51,16 +85,19 @@ class Worker:
         publish: Callable[[Pose, Corners], None],
         stop: threading.Event,
         odometry: OdometryInput | None = None,
+        localisation: MapLocalisation | None = None,
     ) -> None:
         self._robot = robot
         self._odometry = odometry
+        self._localisation = localisation  # with a map: pose in `map`, odom on its own key
         self._estimator = estimator
         self._slot = slot
         self._mount = mount
         self._publish = publish
         self._stop = stop
         self._lock = threading.Lock()
-        self._pending_pose: Pose2 | None = None  # a set_pose waiting for the next scan
+        self._pending_pose: SetPoseTicket | None = None  # a set_pose waiting for the next scan
+        self._applying: SetPoseTicket | None = None  # the set_pose of the scan in progress
         self._last_laser = Pose2()
         self._first = True
         self._flag_next = False
@@ -74,19 +111,23 @@ class Worker:
         self.compute_s: deque[float] = deque(maxlen=256)
         self.pipeline_s: deque[float] = deque(maxlen=256)  # hand-over → published, per scan
         self.recent_updated: deque[bool] = deque(maxlen=20)
-        self.hang = threading.Event()  # test hook: makes the worker stop making progress
 
-    def request_set_pose(self, robot_pose: Pose2) -> None:
-        """Put the robot at `robot_pose` (odom) from the next scan on; any thread."""
+    def request_set_pose(
+        self, robot_pose: Pose2, on_done: Callable[[SetPoseTicket], None] | None = None
+    ) -> SetPoseTicket:
+        """Put the robot at `robot_pose` (odom) from the next scan on; any thread. A request not
+        yet taken by a scan is superseded by a newer one (its ticket settles at once)."""
+        ticket = SetPoseTicket(robot_pose, on_done)
         with self._lock:
-            self._pending_pose = robot_pose
+            replaced, self._pending_pose = self._pending_pose, ticket
+        if replaced is not None:
+            replaced._settle(None)
+        return ticket
 
     def run(self) -> None:
         """Take scans and publish until `stop` is set."""
         while not self._stop.is_set():
             self.last_progress_s = time.monotonic()
-            while self.hang.is_set() and not self._stop.is_set():
-                self._stop.wait(0.05)  # hung on purpose: no progress stamp
             item = self._slot.take(timeout_s=0.1)
             if item is None:
                 continue
@@ -99,13 +140,17 @@ class Worker:
                     log.exception("scan_failed", error=str(exc), errors=self.errors)
                 self.last_error = error
                 self.recent_updated.append(False)
+                self._requeue_set_pose()
                 self._restart_from(self._last_laser)
 
     def _process(self, scan: Scan, gap: bool, put_s: float) -> None:
         with self._lock:
             pending, self._pending_pose = self._pending_pose, None
-        if pending is not None:
-            self._restart_from(self._mount.laser_pose(pending))
+        self._applying = pending
+        if pending is not None and self._localisation is not None:
+            self._localisation.hint(self._mount.laser_pose(pending.robot_pose))  # checked
+        elif pending is not None:
+            self._restart_from(self._mount.laser_pose(pending.robot_pose))
         elif gap and not self._first:
             self._restart_from(self._last_laser)  # continue from where the gap began
         discontinuity, self._flag_next = self._flag_next, False
@@ -120,6 +165,7 @@ class Worker:
                 log.error("non_finite_pose", seq=self.seq, errors=self.errors)
             self.last_error = NON_FINITE
             self.recent_updated.append(False)
+            self._requeue_set_pose()
             self._restart_from(self._last_laser)
             return
         self._last_laser = est.pose
@@ -129,15 +175,39 @@ class Worker:
             self.not_updated += 1
         if odometry is not None:
             odometry.count(est.odometry_fused, est.lidar_rejected)
+        odom_pose = None
+        if self._localisation is not None:
+            odom_pose = self._messages(est, discontinuity, scan.seq)[0]
+            est = self._localisation.process(scan, est)
         pose, corners = self._messages(est, discontinuity, scan.seq)
+        if self._localisation is not None:
+            pose = self._localisation.map_pose(pose)
         self.latest_pose = pose
         self.seq += 1
         self._publish(pose, corners)
+        if self._localisation is not None and odom_pose is not None:
+            self._localisation.publish_odom(odom_pose)
         self.pipeline_s.append(time.monotonic() - put_s)
+        applied, self._applying = self._applying, None
+        if applied is not None:
+            applied._settle(pose.seq)  # after latest_pose: a pose query now returns ≥ seq
         # The pose is out: now the work the update left for the next (a new keyframe's index).
         t0 = time.perf_counter()
         self._estimator.finish()
         self.compute_s.append(est.compute_s + time.perf_counter() - t0)
+
+    def _requeue_set_pose(self) -> None:
+        # The scan that took a set_pose gave no pose: apply it again at the next one (unless a
+        # newer request came meanwhile, which then supersedes it).
+        ticket, self._applying = self._applying, None
+        if ticket is None:
+            return
+        with self._lock:
+            newer = self._pending_pose
+            if newer is None:
+                self._pending_pose = ticket
+        if newer is not None:
+            ticket._settle(None)
 
     def _restart_from(self, laser_pose: Pose2) -> None:
         self._estimator.reset(laser_pose)

@@ -66,7 +66,7 @@ def session_dict(zc: ZenohConfig) -> dict[str, Any]:
     except OSError as exc:
         raise ConfigError(f"zenoh.config_file {path}: cannot read: {exc.strerror or exc}") from None
     try:
-        operator = json.loads(json5_to_json(text))
+        operator = read_json5(text)
     except ValueError as exc:
         raise ConfigError(f"zenoh.config_file {path}: not JSON5: {exc}") from None
     if not isinstance(operator, dict):
@@ -181,77 +181,17 @@ def open_session(zc: ZenohConfig) -> zenoh.Session:
         raise SessionError(f"cannot open the Zenoh session: {error_text(exc)}") from None
 
 
-def json5_to_json(text: str) -> str:
-    """Rewrite the JSON5 that Zenoh configs use as strict JSON.
-
-    Handles comments (// and /* */), single-quoted strings, unquoted keys, trailing commas and
-    leading '+' on numbers, which covers Zenoh's DEFAULT_CONFIG.json5 and hand-written files.
+def read_json5(text: str) -> Any:
+    """The value of a JSON5 document, the format of Zenoh's configuration files (comments,
+    unquoted keys, single quotes, trailing commas, hex and signed numbers), by the `json5`
+    package.
 
     Raises:
-        ValueError: an unterminated string or comment.
+        ValueError: the text is not JSON5 (with the line and column).
     """
-    out: list[str] = []
-    pending_comma = False
-    i, n = 0, len(text)
+    import json5
 
-    def emit(token: str) -> None:
-        nonlocal pending_comma
-        if pending_comma and token not in ("}", "]"):
-            out.append(",")
-        pending_comma = False
-        out.append(token)
-
-    while i < n:
-        ch = text[i]
-        if ch in "\"'":
-            j, chars = i + 1, []
-            while j < n and text[j] != ch:
-                if text[j] == "\\" and j + 1 < n:
-                    nxt = text[j + 1]
-                    if nxt == "\n":  # JSON5 line continuation
-                        j += 2
-                        continue
-                    chars.append(text[j : j + 2] if nxt != "'" else "'")
-                    j += 2
-                    continue
-                chars.append('\\"' if text[j] == '"' else text[j])
-                j += 1
-            if j >= n:
-                raise ValueError(f"unterminated string at offset {i}")
-            emit('"' + "".join(chars) + '"')
-            i = j + 1
-        elif text.startswith("//", i):
-            end = text.find("\n", i)
-            i = n if end < 0 else end
-        elif text.startswith("/*", i):
-            end = text.find("*/", i + 2)
-            if end < 0:
-                raise ValueError(f"unterminated comment at offset {i}")
-            i = end + 2
-        elif ch == ",":
-            if pending_comma:
-                raise ValueError(f"two commas at offset {i}")
-            pending_comma = True
-            i += 1
-        elif ch.isspace():
-            i += 1
-        elif ch.isalpha() or ch in "_$":
-            j = i
-            while j < n and (text[j].isalnum() or text[j] in "_$"):
-                j += 1
-            word = text[i:j]
-            k = j
-            while k < n and text[k].isspace():
-                k += 1
-            is_key = k < n and text[k] == ":"
-            emit(f'"{word}"' if is_key else word)
-            i = j
-        elif ch == "+" and i + 1 < n and (text[i + 1].isdigit() or text[i + 1] == "."):
-            i += 1  # JSON has no unary plus
-        else:
-            emit(ch)
-            i += 1
-    return "".join(out)
+    return json5.loads(text)
 
 
 __all__ = [
@@ -260,10 +200,10 @@ __all__ = [
     "check_named_files",
     "deep_merge",
     "error_text",
-    "json5_to_json",
     "loopback_defaults",
     "named_files",
     "open_session",
+    "read_json5",
     "session_config",
     "session_dict",
 ]

@@ -12,6 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from estimator.scan import FloatArray
+from estimator.segments import IntArray
 
 LOCAL_MAX_DT_S = 5.0  # "local" relations: |t2 − t1| ≤ 5 s, what frame-to-frame odometry controls
 STAMP_TOLERANCE_S = 1e-4  # relation stamps equal scan stamps; some logs print only 5 decimals
@@ -52,7 +53,7 @@ class RelationScore:
         )
 
 
-def lookup_indices(stamps_s: FloatArray, query_s: FloatArray) -> FloatArray:
+def lookup_indices(stamps_s: FloatArray, query_s: FloatArray) -> IntArray:
     """Index of the stamp equal (within tolerance) to each query, or −1 (stamps may be unsorted)."""
     order = np.argsort(stamps_s, kind="stable")
     sorted_stamps = stamps_s[order]

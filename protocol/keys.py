@@ -51,6 +51,8 @@ class RobotKeys:
     alive: str
     set_pose: str
     base_odom: str = ""  # input: the base's wheel odometry (not under the lidarloc service)
+    odom: str = ""  # with a map: the continuous odometry pose (pose is then in `map`)
+    map: str = ""  # with a map: its metadata (queryable; `?image` for the picture)
 
     @property
     def all(self) -> str:
@@ -73,6 +75,8 @@ def robot_keys(robot: str) -> RobotKeys:
         alive=f"{base}/alive",
         set_pose=f"{base}/cmd/set_pose",
         base_odom=base_odom_key(robot),
+        odom=f"{base}/odom",
+        map=f"{base}/map",
     )
 
 

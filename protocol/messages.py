@@ -95,6 +95,10 @@ class Pose(Message, frozen=True, kw_only=True, tag="pose"):
     discontinuity: bool = False
     scan_seq: int = 0
     source: PoseSource = "lidar"
+    # With a map ([map] file): "localized", "relocalizing" or "lost" — whether this scan
+    # confirmed the pose in `map` (else it is the odometry through the last correction);
+    # "" without a map.
+    localization: str = ""
 
 
 class Corner(msgspec.Struct, frozen=True, kw_only=True):
@@ -208,6 +212,55 @@ class ZenohStatus(msgspec.Struct, frozen=True, kw_only=True):
     peers: int = 0
 
 
+class LocalizationStatus(msgspec.Struct, frozen=True, kw_only=True):
+    """Localisation in a map (`[map] file`); all defaults without a map.
+
+    Attributes:
+        map: the map file, "" for none.
+        state: "localized", "relocalizing", "lost", or "" without a map.
+        confidence: in [0, 1]: localized, the recent share of the scans' points on the map;
+            otherwise how far the best hypothesis leads the next.
+        inlier_share: the last scan's share of points on the map.
+        hypotheses: poses being verified.
+        relocalizations: times the tracked pose was lost since start.
+        localizer_ms_median: the localiser's median time per scan (recent window).
+    """
+
+    map: str = ""
+    state: str = ""
+    confidence: float = 0.0
+    inlier_share: float = 0.0
+    hypotheses: int = 0
+    relocalizations: int = 0
+    localizer_ms_median: float = 0.0
+
+
+class MapInfo(Message, frozen=True, kw_only=True, tag="map_info"):
+    """The daemon's map, as `robots/{robot}/lidarloc/map` answers (the image itself on
+    request: `?image` replies with the map_server PGM bytes).
+
+    Attributes:
+        robot: the robot id.
+        file: the map file the daemon loaded.
+        frame: the frame of the map ("map").
+        resolution: m per cell.
+        width, height: cells.
+        origin: x, y (m), yaw (rad) of the lower-left cell's corner in the map frame.
+        lines, corners, keyframes: sizes of the vector layer (0 for a grid-only map).
+    """
+
+    robot: str
+    file: str
+    frame: str = "map"
+    resolution: float
+    width: int
+    height: int
+    origin: list[float]
+    lines: int = 0
+    corners: int = 0
+    keyframes: int = 0
+
+
 class Status(Message, frozen=True, kw_only=True, tag="status"):
     """The daemon's health, published at 1 Hz and answered on query.
 
@@ -230,6 +283,10 @@ class Status(Message, frozen=True, kw_only=True, tag="status"):
         pipeline_ms_p99: its 99th percentile.
         odometry: the wheel odometry input.
         zenoh: the Zenoh session's links (is the router reachable?).
+        clock_steps: steps of the host's wall clock seen since start (NTP correcting a wrong
+            RTC, a date set by hand). Each moved the published stamps once; no pose moved.
+        clock_step_s: the size of the last one, s (negative: back), 0.0 if none.
+        localization: localisation in a map (`[map] file`).
     """
 
     robot: str
@@ -248,6 +305,9 @@ class Status(Message, frozen=True, kw_only=True, tag="status"):
     pipeline_ms_p99: float = 0.0
     odometry: OdometryStatus = msgspec.field(default_factory=OdometryStatus)
     zenoh: ZenohStatus = msgspec.field(default_factory=ZenohStatus)
+    clock_steps: int = 0
+    clock_step_s: float = 0.0
+    localization: LocalizationStatus = msgspec.field(default_factory=LocalizationStatus)
 
 
 class SetPoseRequest(Message, frozen=True, kw_only=True, tag="set_pose"):
@@ -263,13 +323,21 @@ class SetPoseRequest(Message, frozen=True, kw_only=True, tag="set_pose"):
 
 
 class SetPoseReply(Message, frozen=True, kw_only=True, tag="set_pose_reply"):
-    """The accepted pose (theta wrapped to (−π, π]); it applies from the next scan."""
+    """The accepted pose (theta wrapped to (−π, π]).
+
+    `applied`: the first pose from it, number `seq`, is already published, so a pose query sent
+    after this reply returns that pose or a later one. Not applied (no scan came within the
+    daemon's bound, e.g. no device): it stays queued and applies at the next scan, whose pose is
+    flagged `discontinuity`; `seq` is then -1.
+    """
 
     robot: str
     x: float
     y: float
     theta: float
     ok: bool = True
+    applied: bool = False
+    seq: int = -1
 
 
 class ErrorReply(Message, frozen=True, kw_only=True, tag="error"):
@@ -327,7 +395,7 @@ class Odometry(msgspec.Struct, frozen=True, kw_only=True, omit_defaults=True):
                 raise ValueError("covariance holds a non-finite number")
 
 
-AnyMessage = Pose | Corners | Status | SetPoseRequest | SetPoseReply | ErrorReply
+AnyMessage = Pose | Corners | Status | SetPoseRequest | SetPoseReply | ErrorReply | MapInfo
 MESSAGE_TYPES: tuple[type[Message], ...] = (
     Pose,
     Corners,
@@ -349,6 +417,8 @@ __all__ = [
     "Corners",
     "Counters",
     "ErrorReply",
+    "LocalizationStatus",
+    "MapInfo",
     "Message",
     "Odometry",
     "OdometryState",

@@ -13,7 +13,8 @@ import argparse
 import ipaddress
 import sys
 
-EX_CONFIG = 78
+from daemon.cli import EX_CONFIG
+
 DEFAULT_LISTEN = "127.0.0.1:8080"
 DEFAULT_CONNECT = "tcp/127.0.0.1:7447"
 # Zenoh's link protocols whose address is host:port; unixsock-stream takes a path.

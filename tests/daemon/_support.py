@@ -1,4 +1,7 @@
-"""Helpers for the daemon tests: polling with a deadline, the daemon as a subprocess."""
+"""Helpers for the daemon tests: a collector of decoded samples, configurations, the zenoh CLI.
+
+The daemon process, the client session, queries and polling come from `support` (re-exported
+here for this folder's tests)."""
 
 from __future__ import annotations
 
@@ -8,31 +11,25 @@ import subprocess
 import threading
 import time
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import Any
 
 import zenoh
-from harness import DaemonProcess as DaemonProcess  # re-exported for this folder
-from harness import poll as poll
+from support import CODEC, ROOT, DaemonProcess, client_session, poll, query
 
-from daemon.zenoh_session import loopback_defaults
-from protocol import Codec, Message
+from protocol import Message
 
-T = TypeVar("T")
-ROOT = Path(__file__).resolve().parents[2]
-CODEC = Codec()
-
-
-def client_session(*endpoints: str, mode: str = "client") -> zenoh.Session:
-    """A loopback Zenoh client (no scouting) connected to `endpoints`, retried until it connects."""
-    config = json.dumps(loopback_defaults(mode, connect=list(endpoints)))
-
-    def try_open() -> zenoh.Session | None:
-        try:
-            return zenoh.open(zenoh.Config.from_json5(config))
-        except zenoh.ZError:
-            return None  # the daemon is not listening yet
-
-    return poll(try_open, timeout_s=15.0, interval_s=0.1)
+__all__ = [
+    "CODEC",
+    "ROOT",
+    "Collector",
+    "DaemonProcess",
+    "client_session",
+    "daemon_config",
+    "poll",
+    "query",
+    "zenoh_cli",
+    "zenoh_cli_get",
+]
 
 
 class Collector:
@@ -57,17 +54,6 @@ class Collector:
 
     def close(self) -> None:
         self.sub.undeclare()
-
-
-def query(session: zenoh.Session, key: str, payload: bytes | None = None) -> list[tuple[bool, Any]]:
-    """A get: each reply as (ok, decoded message)."""
-    replies = []
-    for reply in session.get(key, payload=payload, timeout=5.0):
-        sample = reply.ok if reply.ok is not None else reply.err
-        replies.append(
-            (reply.ok is not None, CODEC.decode(sample.payload.to_bytes(), str(sample.encoding)))
-        )
-    return replies
 
 
 def daemon_config(

@@ -176,3 +176,24 @@ class TestCommandLine:
         config = parse_config(result.stdout)
         assert config.robot.id == "r9"
         assert config.zenoh == Config().zenoh
+
+
+def test_a_bad_kernels_choice_exits_78_with_one_line(tmp_path: Path) -> None:
+    """LIDARLOC_KERNELS is configuration too: a value that names no kernels is refused the way a
+    bad file is (one line, 78), before any device is opened, not with a traceback."""
+    import os
+
+    env = dict(os.environ, LIDARLOC_KERNELS="fortran")
+    config = tmp_path / "bad.toml"
+    config.write_text('[lidar]\nmodel = "rplidar"\nport = "/nonexistent/lidar"\n')
+    proc = subprocess.run(
+        [sys.executable, "-m", "daemon", "run", "--config", str(config)],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        env=env,
+    )
+    assert proc.returncode == 78, proc.stderr[-2000:]
+    lines = [line for line in proc.stderr.splitlines() if line.startswith("lidarloc:")]
+    assert lines == ["lidarloc: LIDARLOC_KERNELS='fortran': expected one of auto, numba, numpy"]
+    assert "Traceback" not in proc.stderr

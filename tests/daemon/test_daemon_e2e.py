@@ -12,6 +12,7 @@ import os
 import time
 from collections.abc import Iterator
 from dataclasses import dataclass
+from pathlib import Path
 
 import pytest
 import zenoh
@@ -25,8 +26,9 @@ from _support import (
     zenoh_cli,
     zenoh_cli_get,
 )
-from harness import free_port
+from support import free_port
 
+from daemon.service import SET_POSE_REPLY_S
 from drivers.fake import SimDevice, make_fake
 from drivers.sim import SimScan
 from estimator.types import Pose2
@@ -159,16 +161,35 @@ class TestStream:
 class TestSetPose:
     def test_set_pose_moves_the_pose(self, rig: Rig) -> None:
         """After set_pose the next pose is there (flagged discontinuity); poses go on from it."""
+        # Taken before the query: the reply comes once the first pose from there is published.
+        since = time.monotonic()
         ((ok, reply),) = query(rig.client, KEYS.set_pose, b'{"x": 10.0, "y": -3.0, "theta": 7.0}')
         assert ok and isinstance(reply, SetPoseReply)
         assert reply.theta == pytest.approx(math.remainder(7.0, math.tau))
-        since = time.monotonic()
         poll(lambda: len(rig.collector.messages(Pose, since)) >= 5, timeout_s=5.0)
         after = rig.collector.messages(Pose, since)
         jump = next(p for p in after if p.discontinuity)
         assert (jump.x, jump.y) == pytest.approx((10.0, -3.0), abs=0.15)
         later = after[-1]
         assert math.dist((later.x, later.y), (10.0, -3.0)) < 1.0
+
+    def test_a_pose_read_right_after_the_reply_is_the_new_one(self, rig: Rig) -> None:
+        """The reply comes once the pose is in effect: it says `applied` and the `seq` of the
+        first pose from there, and a pose query sent at once returns that pose or a later one,
+        at the new place. Five times, each to a new place 20 m from the last."""
+        for k in range(5):
+            x_m, y_m = (-20.0 if k % 2 else 20.0), 5.0 * k
+            request = f'{{"x": {x_m}, "y": {y_m}, "theta": 0.5}}'.encode()
+            ((ok, reply),) = query(rig.client, KEYS.set_pose, request)
+            assert ok and isinstance(reply, SetPoseReply) and reply.applied, reply
+            ((ok, pose),) = query(rig.client, KEYS.pose)
+            assert ok and isinstance(pose, Pose)
+            assert pose.seq >= reply.seq >= 0
+            # 20 m from the previous place: only a pose from the new one is within 2 m.
+            assert math.dist((pose.x, pose.y), (x_m, y_m)) < 2.0, (k, pose, reply)
+            if pose.seq == reply.seq:  # the very first pose from there
+                assert pose.discontinuity
+                assert (pose.x, pose.y) == pytest.approx((x_m, y_m), abs=0.15)
 
     @pytest.mark.parametrize(
         "payload",
@@ -231,6 +252,31 @@ class TestDevice:
         assert status.counters.device_opens >= 2
         assert open_fds(pid) == fds_before
         assert thread_count(pid) == threads_before
+
+
+def test_set_pose_without_scans_is_answered_within_the_bound(tmp_path: Path) -> None:
+    """With no scan flowing (the device is absent) set_pose still gets its reply, after the
+    daemon's bound (SET_POSE_REPLY_S): `applied` false, `seq` -1 (it applies at the next scan)."""
+    port = free_port()
+    absent = tmp_path / "no-lidar"
+    daemon = DaemonProcess(tmp_path, "r9", daemon_config("r9", port, port=str(absent)))
+    client = client_session(f"tcp/127.0.0.1:{port}")
+    try:
+        keys = robot_keys("r9")
+        poll(lambda: any(ok for ok, _ in query(client, keys.status)), timeout_s=20.0)
+        sent = time.monotonic()
+        ((ok, reply),) = query(client, keys.set_pose, b'{"x": 1.0, "y": 2.0, "theta": 0.0}')
+        waited_s = time.monotonic() - sent
+        assert ok and isinstance(reply, SetPoseReply), reply
+        assert (reply.applied, reply.seq, reply.x, reply.y) == (False, -1, 1.0, 2.0)
+        # Not before the bound (it did wait for a scan), and well within the query's 5 s.
+        assert SET_POSE_REPLY_S <= waited_s < SET_POSE_REPLY_S + 3.0, waited_s
+        ((ok, status),) = query(client, keys.status)
+        assert ok and status.state == "no_device"
+    finally:
+        client.close()
+        rc = daemon.stop()
+    assert rc == 0, daemon.logs()[-3000:]
 
 
 def open_fds(pid: int) -> int:

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import pytest
 import zenoh
 from _support import ROOT, Collector, DaemonProcess, client_session, daemon_config, poll, query
-from harness import free_port
+from support import free_port
 
 from drivers.sim import SENSORS, default_trajectory
 from estimator.types import Pose2

@@ -20,7 +20,7 @@ from _support import (
     zenoh_cli,
     zenoh_cli_get,
 )
-from harness import free_port
+from support import free_port
 
 from protocol import Pose, robot_keys
 

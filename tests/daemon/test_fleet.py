@@ -13,7 +13,7 @@ from pathlib import Path
 
 import zenoh
 from _support import Collector, DaemonProcess, client_session, daemon_config, poll, query
-from harness import free_port
+from support import free_port
 
 from daemon.zenoh_session import loopback_defaults
 from protocol import FLEET_ALIVE, FLEET_ALL, Pose, Status, robot_keys, robot_of

@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 import zenoh
 from _support import Collector, DaemonProcess, client_session, daemon_config, poll
-from harness import free_port
+from support import free_port
 
 from protocol import Pose, Status, robot_keys
 

@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import pytest
 import zenoh
 from _support import Collector, DaemonProcess, client_session, daemon_config, poll, query
-from harness import free_port
+from support import free_port, percentile
 
 from daemon.sim_odometry import SimOdometry, sim_world_and_motion
 from drivers.fake.rplidar import FakeRplidar
@@ -128,7 +128,7 @@ class TestFusion:
             fast_rates.append(abs(truth.theta_rad) / (t1 - t0))
         assert len(errors_deg) >= 4 and max(fast_rates) > 1.0, "windows at spinning speed"
         mean_deg = statistics.fmean(errors_deg)
-        p95_deg = sorted(errors_deg)[min(len(errors_deg) - 1, int(0.95 * len(errors_deg)))]
+        p95_deg = percentile(errors_deg, 0.95)
         print(
             f"\nspin at up to 1.2 rad/s, odometry fused: rotation error over 1 s windows "
             f"mean {mean_deg:.3f}°, p95 {p95_deg:.3f}°, max {max(errors_deg):.3f}° "

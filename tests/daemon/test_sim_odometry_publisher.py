@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import zenoh
 from _support import ROOT, poll
-from harness import free_port
+from support import free_port
 
 from daemon.sim_odometry import WINDOW_S, SimOdometry
 from daemon.zenoh_session import loopback_defaults

@@ -17,7 +17,7 @@ from _support import poll
 
 from daemon.frames import MountTransform
 from daemon.slot import LatestSlot
-from daemon.worker import Worker
+from daemon.worker import SetPoseTicket, Worker
 from estimator.odometry import OdometryTrack
 from estimator.scan import Scan
 from estimator.types import Pose2, PoseEstimate
@@ -157,3 +157,52 @@ class TestWorker:
         pose = published[0][0]
         assert (pose.x, pose.y, pose.theta) == pytest.approx((5.0, -2.0, 1.0))
         assert pose.discontinuity
+
+    def test_set_pose_tickets_settle_with_their_first_pose(
+        self, published: list[tuple[Pose, Corners]]
+    ) -> None:
+        """A request's ticket settles once the first pose from there is published, with that
+        pose's seq (and it is `latest_pose` by then); a request replaced before any scan took it
+        settles as superseded; one whose scan failed is applied at the next scan instead."""
+        stop = threading.Event()
+        slot: LatestSlot[Scan] = LatestSlot()
+        settled: list[tuple[int | None, bool, int | None]] = []
+        worker = Worker(
+            "t",
+            ScriptedEstimator(raise_at={2}),
+            slot,
+            MountTransform(ORIGIN),
+            lambda p, c: published.append((p, c)),
+            stop,
+        )
+
+        def on_done(ticket: SetPoseTicket) -> None:
+            latest = worker.latest_pose
+            settled.append((ticket.seq, ticket.superseded, latest.seq if latest else None))
+
+        old = worker.request_set_pose(Pose2(5.0, 0.0, 0.0), on_done)
+        first = worker.request_set_pose(Pose2(7.0, 0.0, 0.0), on_done)
+        assert old.done.is_set() and old.superseded and old.seq is None
+        assert not first.done.is_set()
+        thread = threading.Thread(target=worker.run)
+        thread.start()
+        try:
+            for k in (0, 1):
+                slot.put(scan(k))
+                poll(lambda k=k: len(published) > k, timeout_s=5.0)
+            assert first.done.is_set() and (first.seq, first.superseded) == (0, False)
+            assert published[0][0].x == pytest.approx(7.0) and published[0][0].discontinuity
+            again = worker.request_set_pose(Pose2(9.0, 0.0, 0.0), on_done)
+            slot.put(scan(2))  # its update raises: no pose, the request waits for the next
+            poll(lambda: worker.errors == 1, timeout_s=5.0)
+            assert not again.done.is_set()
+            slot.put(scan(3))
+            poll(lambda: again.done.is_set(), timeout_s=5.0)
+        finally:
+            stop.set()
+            slot.close()
+            thread.join(2.0)
+        pose = published[-1][0]
+        assert again.seq == pose.seq == 2 and pose.x == pytest.approx(9.0) and pose.discontinuity
+        # Settled in order, each when its pose was already the latest one.
+        assert settled == [(None, True, None), (0, False, 0), (2, False, 2)]

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import zenoh
 from _support import DaemonProcess, client_session, daemon_config, poll, query
-from harness import free_port
+from support import free_port
 
 from daemon.zenoh_session import loopback_defaults
 from protocol import Status, robot_keys

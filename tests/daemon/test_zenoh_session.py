@@ -12,8 +12,8 @@ from _support import poll
 from daemon.config import ConfigError, ZenohConfig
 from daemon.zenoh_session import (
     SessionError,
-    json5_to_json,
     open_session,
+    read_json5,
     session_config,
     session_dict,
 )
@@ -102,12 +102,12 @@ class TestJson5:
         """Comments, unquoted keys, single quotes, trailing commas and '+' become strict JSON."""
         text = "{a: 1, /* c */ 'b': 'it\\'s', c: [+1, 2,], // x\n d: {e: true,},}"
         expected = {"a": 1, "b": "it's", "c": [1, 2], "d": {"e": True}}
-        assert json.loads(json5_to_json(text)) == expected
+        assert read_json5(text) == expected
 
     def test_slashes_inside_strings_are_not_comments(self) -> None:
         """Endpoints contain '//' and '/*'; inside strings they stay text."""
         text = '{ e: ["tcp/127.0.0.1:7447", "a/*b", "x//y"] }'
-        assert json.loads(json5_to_json(text)) == {"e": ["tcp/127.0.0.1:7447", "a/*b", "x//y"]}
+        assert read_json5(text) == {"e": ["tcp/127.0.0.1:7447", "a/*b", "x//y"]}
 
 
 class TestOpen:

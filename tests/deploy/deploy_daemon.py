@@ -3,10 +3,6 @@
 from __future__ import annotations
 
 import json
-import os
-import signal
-import subprocess
-import sys
 import threading
 import time
 from collections.abc import Iterator, Sequence
@@ -15,6 +11,7 @@ from pathlib import Path
 
 import zenoh
 from deploy_support import DEPLOY
+from support import DaemonProcess
 
 CHECKOUT = DEPLOY.parent
 # The environment lidarloc.service gives the daemon.
@@ -26,58 +23,20 @@ UNIT_ENV = {
 }
 
 
-class Running:
-    """A daemon subprocess and everything it printed so far."""
-
-    def __init__(self, proc: subprocess.Popen[str]) -> None:
-        self.proc = proc
-        self._lines: list[str] = []
-        # Drain the output so that a chatty daemon never blocks on a full pipe.
-        self._drain = threading.Thread(target=self._read, daemon=True)
-        self._drain.start()
-
-    def _read(self) -> None:
-        assert self.proc.stdout is not None
-        for line in self.proc.stdout:
-            self._lines.append(line)
-
-    def output(self) -> str:
-        return "".join(self._lines)
-
-    def alive(self) -> bool:
-        return self.proc.poll() is None
-
-    def stop(self, timeout_s: float = 10.0) -> int:
-        """SIGTERM, then the exit code; SIGKILL if it has not stopped within `timeout_s`."""
-        if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGTERM)
-            try:
-                self.proc.wait(timeout=timeout_s)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait(timeout=10)
-        self._drain.join(timeout=5)
-        return self.proc.returncode
+# The one launcher of the tests (support.DaemonProcess), here with the unit's environment.
+Running = DaemonProcess
 
 
 @contextmanager
 def daemon(config: Path, wrapper: Sequence[str] = ()) -> Iterator[Running]:
     """`lidarloc run --config CONFIG` as a subprocess, optionally under `wrapper` (e.g. strace),
-    with the environment of lidarloc.service; stopped on exit."""
-    cmd = [*wrapper, sys.executable, "-m", "daemon", "run", "--config", str(config)]
-    proc = subprocess.Popen(
-        cmd,
-        cwd=CHECKOUT,
-        env=dict(os.environ, **UNIT_ENV),
-        stdout=subprocess.PIPE,
-        stderr=subprocess.STDOUT,
-        text=True,
-    )
-    running = Running(proc)
+    with the environment of lidarloc.service; its output in `daemon.log` beside CONFIG; stopped
+    on exit (SIGTERM, then SIGKILL after 10 s)."""
+    running = DaemonProcess(config.parent, "daemon", config, env=UNIT_ENV, wrapper=wrapper)
     try:
         yield running
     finally:
-        running.stop()
+        running.stop(timeout_s=10.0)
 
 
 class Poses:

@@ -16,19 +16,19 @@ from collections.abc import Iterable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import TypeVar
 
 import msgspec
 import zenoh
-from harness import DaemonProcess, free_port, poll
+from support import CODEC, ROOT, DaemonProcess, client_session, free_port, percentile, poll, query
 
-from daemon.zenoh_session import loopback_defaults
 from drivers.fake import Faults, SimDevice, make_fake
-from protocol import Codec, Message, Pose, RobotKeys, Status, robot_keys
+from protocol import Message, Pose, RobotKeys, Status, robot_keys
+
+# Re-exported for this folder's tests (they import them from here).
+__all__ = ["CODEC", "ROOT", "client_session", "free_port", "percentile", "poll", "query"]
 
 T = TypeVar("T")
-ROOT = Path(__file__).resolve().parents[2]
-CODEC = Codec()
 
 # Settled margins for leak checks. A leak grows with every repetition of a fault; these margins are
 # smaller than the number of repetitions, so a per-fault leak of one thread or fd still fails:
@@ -38,19 +38,6 @@ CODEC = Codec()
 #   count, can hold one descriptor each for a moment.
 THREAD_MARGIN = 2
 FD_MARGIN = 2
-
-
-def client_session(*endpoints: str, timeout_s: float = 20.0) -> zenoh.Session:
-    """A loopback Zenoh client (no scouting) connected to `endpoints`, retried until it connects."""
-    config = json.dumps(loopback_defaults("client", connect=list(endpoints)))
-
-    def try_open() -> zenoh.Session | None:
-        try:
-            return zenoh.open(zenoh.Config.from_json5(config))
-        except zenoh.ZError:
-            return None  # nobody listening yet
-
-    return poll(try_open, timeout_s=timeout_s, interval_s=0.1)
 
 
 def non_finite(obj: object) -> bool:
@@ -119,20 +106,6 @@ class Watch:
 
     def close(self) -> None:
         self.sub.undeclare()  # type: ignore[no-untyped-call]
-
-
-def query(
-    session: zenoh.Session, key: str, payload: bytes | None = None, timeout_s: float = 5.0
-) -> list[tuple[bool, Any]]:
-    """A get: each reply as (ok, decoded message)."""
-    replies = []
-    for reply in session.get(key, payload=payload, timeout=timeout_s):
-        sample = reply.ok if reply.ok is not None else reply.err
-        assert sample is not None
-        replies.append(
-            (reply.ok is not None, CODEC.decode(sample.payload.to_bytes(), str(sample.encoding)))
-        )
-    return replies
 
 
 def status_now(session: zenoh.Session, key: str) -> Status:
@@ -227,11 +200,6 @@ def gaps_s(poses: list[Received]) -> list[float]:
     return [b.t_s - a.t_s for a, b in itertools.pairwise(poses)]
 
 
-def percentile(values: list[float], q: float) -> float:
-    ordered = sorted(values)
-    return ordered[min(len(ordered) - 1, int(q * len(ordered)))]
-
-
 V_MAX_MPS = 1.2  # the default trajectory's top speed (drivers.sim.trajectory)
 
 
@@ -295,7 +263,13 @@ def start_rig(
     endpoint = f"tcp/127.0.0.1:{port}"
     config = daemon_toml(robot, port=str(link), model=model, listen=[endpoint], extra=extra)
     daemon = Daemon(tmp, robot, config, env=env)
-    client = client_session(endpoint)
+    try:
+        client = client_session(endpoint)
+    except BaseException:
+        # Never leave a daemon (holding the fake's pty) running past a failed start.
+        daemon.stop()
+        fake.stop()
+        raise
     keys = robot_keys(robot)
     # `*` covers pose, corners, status and alive but not cmd/**: tests that put garbage on the
     # command keys must not count as "published by the daemon".

@@ -1,0 +1,31 @@
+"""What every test folder shares: free loopback ports, polling with a deadline, the daemon as a
+subprocess, a loopback Zenoh client session and its queries, percentiles.
+
+Import it by name (`from support import poll, DaemonProcess`): `tests/` is on sys.path through its
+conftest. One concept per module:
+
+    ports.py        free_port
+    polling.py      poll
+    daemon.py       DaemonProcess (`python -m daemon run --config FILE`), ROOT
+    zenoh_client.py client_session, query, CODEC
+    stats.py        percentile
+"""
+
+from __future__ import annotations
+
+from support.daemon import ROOT, DaemonProcess
+from support.polling import poll
+from support.ports import free_port
+from support.stats import percentile
+from support.zenoh_client import CODEC, client_session, query
+
+__all__ = [
+    "CODEC",
+    "ROOT",
+    "DaemonProcess",
+    "client_session",
+    "free_port",
+    "percentile",
+    "poll",
+    "query",
+]
