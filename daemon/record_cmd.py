@@ -4,11 +4,11 @@ record live daemons over Zenoh into an MCAP file that Foxglove opens.
 A Zenoh client on loopback (no scouting) subscribes to the robots' lidarloc keys and writes, per
 robot, under `/robots/{robot}/` (see `daemon.mcap_out`): `pose` (foxglove.PoseInFrame) and `/tf`
 (odom → base_link → laser, the laser's mount from `--mount`), `features` (foxglove.SceneUpdate:
-the corners as spheres, green when matched) and `status` (JSON). With `--map DIR` the map is
-written once as a foxglove.Grid. Log times are the messages' own stamps (sensor time of the scan
-for pose and corners). The daemon does not publish its scans' points or lines today, so the
-recording has no `scan` channel and no lines (see docs/seeing.md for the protocol addition that
-would bring them).
+the scan's lines, and its corners as spheres, green when matched) and `status` (JSON). With
+`--map DIR` the map is written once as a foxglove.Grid. Log times are the messages' own stamps
+(sensor time of the scan for pose and corners). The live daemon sends its scans' points only a
+few times a second, thinned, for monitors (`corners.points`): a recording of the full scans is
+`eval --mcap` on a log or capture.
 
 Stops after `--seconds` (default: at Ctrl-C or SIGTERM) and prints what it wrote. Exit codes: 0,
 1 when nothing could be reached or nothing arrived, 78 for a bad argument file (map, mount).
@@ -168,7 +168,8 @@ def run(args: argparse.Namespace) -> int:
 
                 xy = np.array([(c.x, c.y, c.angle) for c in msg.corners]).reshape(-1, 3)
                 matched = np.array([c.matched for c in msg.corners], dtype=bool)
-                recording.features(robot, msg.stamp_ns, np.zeros((0, 2, 2)), xy, matched)
+                ends = np.array([(s.x1, s.y1, s.x2, s.y2) for s in msg.lines]).reshape(-1, 2, 2)
+                recording.features(robot, msg.stamp_ns, ends, xy, matched)
             elif isinstance(msg, Status):
                 recording.status(robot, msg.stamp_ns, to_builtins(msg))
         sub.undeclare()  # type: ignore[no-untyped-call]

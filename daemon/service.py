@@ -168,6 +168,7 @@ class Daemon:
             stop,
             self.odometry,
             localisation=self.localisation,
+            points_hz=config.daemon.points_hz,
         )
         self._pose_pub: Any = None
         self._corners_pub: Any = None

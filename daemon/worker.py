@@ -16,6 +16,7 @@ from collections import deque
 from collections.abc import Callable
 from typing import TYPE_CHECKING
 
+import msgspec
 import numpy as np
 
 from daemon.frames import MountTransform
@@ -25,7 +26,7 @@ from daemon.slot import LatestSlot
 from estimator import Estimator
 from estimator.scan import Scan
 from estimator.types import Pose2, PoseEstimate, wrap_angle
-from protocol.messages import Corner, Corners, Pose, PoseSource
+from protocol.messages import Corner, Corners, Pose, PoseSource, Segment
 
 if TYPE_CHECKING:
     from daemon.localisation import MapLocalisation
@@ -74,6 +75,7 @@ class Worker:
         stop: set to end `run` within about 0.1 s.
         odometry: the wheel odometry input, if any: its snapshot goes into each update.
         localisation: with a map, the localiser the poses go through (`daemon.localisation`).
+        points_hz: how many scans a second carry their points on `corners` (0: none).
     """
 
     def __init__(
@@ -86,8 +88,11 @@ class Worker:
         stop: threading.Event,
         odometry: OdometryInput | None = None,
         localisation: MapLocalisation | None = None,
+        points_hz: float = 0.0,
     ) -> None:
         self._robot = robot
+        self._points_period_s = 1.0 / points_hz if points_hz > 0.0 else math.inf
+        self._points_due_s = -math.inf
         self._odometry = odometry
         self._localisation = localisation  # with a map: pose in `map`, odom on its own key
         self._estimator = estimator
@@ -180,6 +185,10 @@ class Worker:
             odom_pose = self._messages(est, discontinuity, scan.seq)[0]
             est = self._localisation.process(scan, est)
         pose, corners = self._messages(est, discontinuity, scan.seq)
+        now_s = time.monotonic()
+        if now_s >= self._points_due_s:
+            self._points_due_s = now_s + self._points_period_s
+            corners = msgspec.structs.replace(corners, points=scan_points(scan))
         if self._localisation is not None:
             pose = self._localisation.map_pose(pose)
         self.latest_pose = pose
@@ -253,8 +262,27 @@ class Worker:
                 for c in est.corners
                 if math.isfinite(c.x_m) and math.isfinite(c.y_m) and math.isfinite(c.angle_rad)
             ],
+            lines=[
+                Segment(x1=x1, y1=y1, x2=x2, y2=y2)
+                for x1, y1, x2, y2 in np.round(est.lines, 4).tolist()
+                if all(map(math.isfinite, (x1, y1, x2, y2)))
+            ],
         )
         return pose, corners
+
+
+MAX_POINTS = 360  # what a monitor draws of a scan: every beam of a 360-beam lidar
+
+
+def scan_points(scan: Scan) -> list[tuple[float, float]]:
+    """The scan's valid points (x, y) in the laser frame, mm-rounded, thinned evenly to at
+    most `MAX_POINTS`."""
+    ok = scan.valid & np.isfinite(scan.ranges_m) & np.isfinite(scan.angles_rad)
+    r, a = scan.ranges_m[ok], scan.angles_rad[ok]
+    step = max(1, -(-len(r) // MAX_POINTS))
+    r, a = r[::step], a[::step]
+    xy = np.round(np.column_stack([r * np.cos(a), r * np.sin(a)]), 3)
+    return [(x, y) for x, y in xy.tolist()]
 
 
 def pose_source(est: PoseEstimate) -> PoseSource:

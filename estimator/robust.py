@@ -595,6 +595,7 @@ class RobustEstimator:
             corners=corners,
             odometry_fused=pred.odometry,
             lidar_rejected=rejected,
+            lines=np.hstack([feats.lines.first_xy, feats.lines.last_xy]),
         )
 
     def _coast(self, scan: Scan, pred: Prediction, *, keyframe_made: bool = False) -> PoseEstimate:

@@ -87,6 +87,8 @@ class PoseEstimate:
         lidar_rejected: the lidar disagreed with the odometry beyond both uncertainties (a
             wrong minimum, an aliased rack, a person filling the view): the odometry carried
             the pose.
+        lines: (k, 4) the lines extracted from this scan, laser frame: end points x1, y1, x2,
+            y2 (m); the corners are their intersections. Empty where a mode does not say.
     """
 
     stamp_ns: int
@@ -102,3 +104,4 @@ class PoseEstimate:
     compute_s: float = 0.0
     odometry_fused: bool = False
     lidar_rejected: bool = False
+    lines: FloatArray = field(default_factory=lambda: np.zeros((0, 4)))

@@ -117,14 +117,34 @@ class Corner(msgspec.Struct, frozen=True, kw_only=True):
     matched: bool = False
 
 
+class Segment(msgspec.Struct, frozen=True, kw_only=True):
+    """A line of a scan, by its end points (m)."""
+
+    x1: float
+    y1: float
+    x2: float
+    y2: float
+
+
 class Corners(Message, frozen=True, kw_only=True, tag="corners"):
-    """The corners found in one scan, in the laser frame; `seq` equals the matching pose's."""
+    """What the estimator found in one scan, in the laser frame; `seq` equals the matching
+    pose's.
+
+    Attributes:
+        corners: the corners (intersections of neighbouring lines), with match flags.
+        lines: the lines the scan was grouped into (empty in paper mode).
+        points: the scan's points (x, y), thinned to at most 360; only on the messages of at
+            most `[daemon] points_hz` scans a second (empty on the others), so that a monitor
+            can draw the scan without doubling the traffic.
+    """
 
     robot: str
     seq: int
     stamp_ns: int
     frame: str = "laser"
     corners: list[Corner] = msgspec.field(default_factory=list)
+    lines: list[Segment] = msgspec.field(default_factory=list)
+    points: list[tuple[float, float]] = msgspec.field(default_factory=list)
 
 
 class Counters(msgspec.Struct, frozen=True, kw_only=True):
@@ -425,6 +445,7 @@ __all__ = [
     "OdometryStatus",
     "Pose",
     "PoseSource",
+    "Segment",
     "SetPoseReply",
     "SetPoseRequest",
     "State",

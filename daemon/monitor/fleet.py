@@ -45,6 +45,9 @@ class RobotView:
     corners: Corners | None = None
     corners_pose: Pose | None = None
     corners_exact: bool = False
+    # The latest scan that carried its points (a few a second), with the pose it is drawn from.
+    scan_points: list[tuple[float, float]] = field(default_factory=list)
+    scan_pose: Pose | None = None
     status: Status | None = None
     map: dict[str, Any] | None = None
     map_version: int = 0  # grows with each new map, so that readers send it only when new
@@ -120,6 +123,8 @@ class FleetState:
             view.corners = corners
             view.corners_pose = same if same is not None else view.pose
             view.corners_exact = same is not None
+            if corners.points:
+                view.scan_points, view.scan_pose = corners.points, view.corners_pose
             view.last_rx_s = now_s
             self._touch(view)
             return True
@@ -217,6 +222,7 @@ class FleetState:
                 "pose": _pose_dict(view.pose),
                 "pose_rate_hz": rate_hz,
                 "corners": _corners_dict(view.corners, view.corners_pose, view.corners_exact),
+                "scan": _scan_dict(view.scan_points, view.scan_pose),
                 "status": _status_dict(view.status),
                 "rejected": view.rejected,
                 "trail": {"from": start, "reset": trail_from < first_kept, "points": points},
@@ -264,6 +270,16 @@ def _corners_dict(corners: Corners | None, pose: Pose | None, exact: bool) -> di
         "pose": {"x": pose.x, "y": pose.y, "theta": pose.theta, "seq": pose.seq},
         "exact": exact,
         "points": [[c.x, c.y, c.matched] for c in corners.corners],
+        "lines": [[s.x1, s.y1, s.x2, s.y2] for s in corners.lines],
+    }
+
+
+def _scan_dict(points: list[tuple[float, float]], pose: Pose | None) -> dict[str, Any] | None:
+    if not points or pose is None:
+        return None
+    return {
+        "pose": {"x": pose.x, "y": pose.y, "theta": pose.theta, "seq": pose.seq},
+        "points": [list(p) for p in points],
     }
 
 

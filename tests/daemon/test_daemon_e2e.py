@@ -14,6 +14,7 @@ from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
 import pytest
 import zenoh
 from _support import (
@@ -32,7 +33,7 @@ from daemon.service import SET_POSE_REPLY_S
 from drivers.fake import SimDevice, make_fake
 from drivers.sim import SimScan
 from estimator.types import Pose2
-from protocol import ErrorReply, Pose, SetPoseReply, Status, robot_keys
+from protocol import Corners, ErrorReply, Pose, SetPoseReply, Status, robot_keys
 
 KEYS = robot_keys("r1")
 
@@ -131,6 +132,26 @@ class TestStream:
             cov = pose.covariance
             assert (cov[1], cov[2], cov[5]) == (cov[3], cov[6], cov[7])
             assert pose.frame == "odom"
+
+    def test_corners_carry_the_lines_and_a_few_times_a_second_the_points(self, rig: Rig) -> None:
+        """Every corners message has its scan's lines; about `points_hz` (2) a second also carry
+        the scan's points, thinned to at most 360, all finite; the lines lie on those points."""
+        since = time.monotonic()
+        time.sleep(3.0)
+        corners = rig.collector.messages(Corners, since)
+        assert len(corners) >= 15
+        assert sum(1 for c in corners if c.lines) >= 0.8 * len(corners)
+        with_points = [c for c in corners if c.points]
+        # 2 Hz over 3 s: 6 nominal; a loaded machine delays scans but never adds any.
+        assert 2 <= len(with_points) <= 8
+        for c in with_points:
+            assert 50 <= len(c.points) <= 360
+            xy = np.array(c.points)
+            assert np.all(np.isfinite(xy)) and np.all(np.hypot(xy[:, 0], xy[:, 1]) < 13.0)
+            for s in c.lines:
+                for end in ((s.x1, s.y1), (s.x2, s.y2)):
+                    # (within the deskew: lines come from points corrected for the motion)
+                    assert np.min(np.hypot(*(xy - end).T)) < 0.25, (end, c.seq)
 
     def test_status_is_published_and_queryable(self, rig: Rig) -> None:
         """Status arrives at ~1 Hz; a query answers it at once; the counters move."""

@@ -17,6 +17,7 @@ from harness import ROOT, poll
 
 from daemon.zenoh_session import loopback_defaults
 from protocol import Codec, Corner, Corners, Pose, Status, robot_keys
+from protocol.messages import Segment
 
 CODEC = Codec()
 
@@ -98,12 +99,19 @@ class FakeRobot:
         self.put(self.keys.pose, CODEC.encode(pose))
         return pose
 
-    def corners(self, points: list[tuple[float, float, bool]]) -> None:
+    def corners(
+        self,
+        points: list[tuple[float, float, bool]],
+        lines: list[tuple[float, float, float, float]] | None = None,
+        scan: list[tuple[float, float]] | None = None,
+    ) -> None:
         message = Corners(
             robot=self.robot,
             seq=self.seq,
             stamp_ns=1,
             corners=[Corner(x=x, y=y, angle=1.0, matched=m) for x, y, m in points],
+            lines=[Segment(x1=a, y1=b, x2=c, y2=d) for a, b, c, d in lines or []],
+            points=list(scan or []),
         )
         self.put(self.keys.corners, CODEC.encode(message))
 

@@ -130,6 +130,31 @@ def test_push_channel_delivers_a_robots_pose_corners_and_status(
     assert snaps[0]["map"] is None and all(s.get("map") is None for s in snaps)
 
 
+def test_the_scans_lines_and_points_reach_the_page_on_their_own_scans_pose(
+    robot: FakeRobot, monitor: MonitorProcess
+) -> None:
+    """Lines come with every corners message; points only with a few a second: a message
+    without points leaves the last scan's points on the page, drawn from that scan's pose."""
+    seen_alive(monitor, robot)
+    robot.seq = 7
+    robot.pose(1.0, 0.0, 0.0)
+    robot.corners([], lines=[(0.5, -1.0, 0.5, 1.0)], scan=[(0.5, -1.0), (0.5, 0.0), (0.5, 1.0)])
+    robot.seq = 8
+    robot.pose(2.0, 0.0, 0.0)
+    robot.corners([], lines=[(1.5, -1.0, 1.5, 1.0)])
+
+    def both(messages: list[dict[str, Any]]) -> bool:
+        snap = latest(messages, robot.robot)
+        return bool(snap and snap["corners"] and snap["corners"]["seq"] == 8 and snap["scan"])
+
+    snap = latest(collect(monitor.url, both), robot.robot)
+    assert snap is not None
+    assert snap["corners"]["lines"] == [[1.5, -1.0, 1.5, 1.0]]
+    assert snap["corners"]["pose"]["seq"] == 8
+    assert snap["scan"]["points"] == [[0.5, -1.0], [0.5, 0.0], [0.5, 1.0]]
+    assert snap["scan"]["pose"]["seq"] == 7 and snap["scan"]["pose"]["x"] == 1.0
+
+
 def test_robot_whose_token_goes_is_kept_as_gone(robot: FakeRobot, monitor: MonitorProcess) -> None:
     """Token loss turns the robot to gone with the time it went; it is not dropped; a token
     back makes it alive again."""

@@ -131,6 +131,21 @@ function niceStep(span) {
   return 10 * p;
 }
 
+// Laser-frame [x, y, ...rest] items to the frame of `pose` (each message's own scan pose).
+function toWorld(pose, items) {
+  const cos = Math.cos(pose.theta), sin = Math.sin(pose.theta);
+  return items.map(([x, y, ...rest]) => [pose.x + cos * x - sin * y, pose.y + sin * x + cos * y, ...rest]);
+}
+
+function worldLines(d) {
+  const c = d.corners;
+  if (!c || !c.lines) return [];
+  const ends = toWorld(c.pose, c.lines.flatMap(([x1, y1, x2, y2]) => [[x1, y1], [x2, y2]]));
+  const out = [];
+  for (let i = 0; i + 1 < ends.length; i += 2) out.push([...ends[i], ...ends[i + 1]]);
+  return out;
+}
+
 function worldCorners(d) {
   const c = d.corners;
   if (!c) return [];
@@ -146,6 +161,8 @@ function draw(entry) {
   const d = entry.data;
   if (!d) return;
   const corners = worldCorners(d);
+  const lines = worldLines(d);
+  const points = d.scan ? toWorld(d.scan.pose, d.scan.points) : [];
   const m = entry.map;
   // The view: everything this robot has (its map, its trail, its corners), at least 4 m wide.
   let xs = [], ys = [];
@@ -201,6 +218,13 @@ function draw(entry) {
     if (seg !== segment) { ctx.moveTo(px(x), py(y)); segment = seg; } else ctx.lineTo(px(x), py(y));
   }
   ctx.stroke(); ctx.globalAlpha = 1;
+
+  // The latest scan: its points (grey), the lines they were grouped into (blue).
+  ctx.fillStyle = "#9aa1ab";
+  for (const [x, y] of points) ctx.fillRect(px(x) - 1, py(y) - 1, 2, 2);
+  ctx.strokeStyle = "#2563eb"; ctx.lineWidth = 2; ctx.beginPath();
+  for (const [ax, ay, bx, by] of lines) { ctx.moveTo(px(ax), py(ay)); ctx.lineTo(px(bx), py(by)); }
+  ctx.stroke();
 
   // The latest scan's corners: filled when matched with the keyframe's, hollow when not.
   for (const [x, y, matched] of corners) {
