@@ -65,6 +65,16 @@ def _exit_at_once(code: int) -> NoReturn:
     os._exit(code)
 
 
+def watch_hint(config: Config) -> str:
+    """One line telling a person at a terminal how to watch this daemon."""
+    endpoints = list(config.zenoh.listen) or list(config.zenoh.connect) or ["tcp/127.0.0.1:7447"]
+    at = endpoints[0]
+    return (
+        f"lidarloc: watch it: lidarloc monitor --connect {at} (then open http://127.0.0.1:8080/),"
+        f" or lidarloc echo --connect {at}"
+    )
+
+
 def _serve(config: Config) -> int:
     import os
     import signal
@@ -100,6 +110,8 @@ def _serve(config: Config) -> int:
 
                 estimator = install_test_hooks(estimator, stop)
             daemon = Daemon(config, device, stop, version(), estimator=estimator)
+            if sys.stderr.isatty():  # a person at a terminal, not systemd's journal
+                print(watch_hint(config), file=sys.stderr)
             return daemon.serve()
     except ConfigError:
         raise
