@@ -53,19 +53,6 @@ def is_ring(angles_rad: FloatArray) -> bool:
     return bool(kernels.active().is_ring(_floats(angles_rad)))
 
 
-def seam_shift(xy: FloatArray, breaks: BoolArray) -> int:
-    """How far to roll a ring of points so that no straight run crosses its start.
-
-    At a break if there is one; else (a closed room seen without a gap) at the point farthest
-    from the first one, an extreme point of the outline and so a corner, not mid-wall.
-    """
-    where = np.flatnonzero(breaks)
-    if where.size:
-        return int(where[0])
-    d2 = (xy[:, 0] - xy[0, 0]) ** 2 + (xy[:, 1] - xy[0, 1]) ** 2
-    return int(np.argmax(d2)) if xy.shape[0] else 0
-
-
 def split(
     xy: FloatArray,
     starts: IntArray,

@@ -13,6 +13,8 @@ import math
 import numpy as np
 import numpy.typing as npt
 
+from estimator.solve import solve3_floats
+
 FloatArray = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]
 IntArray = npt.NDArray[np.intp]
@@ -419,40 +421,8 @@ def corner_system(
     return s00, s01, w0, s11, w1, h22, g0, g1, g2
 
 
-def solve3(
-    a00: float,
-    a01: float,
-    a02: float,
-    a11: float,
-    a12: float,
-    a22: float,
-    b0: float,
-    b1: float,
-    b2: float,
-) -> tuple[float, float, float] | None:
-    """See `estimator.solve.solve3_floats` (Cholesky in plain floats; None if not SPD)."""
-    if not a00 > 0.0:
-        return None
-    l00 = math.sqrt(a00)
-    l10, l20 = a01 / l00, a02 / l00
-    d1 = a11 - l10 * l10
-    if not d1 > 0.0:
-        return None
-    l11 = math.sqrt(d1)
-    l21 = (a12 - l20 * l10) / l11
-    d2 = a22 - l20 * l20 - l21 * l21
-    if not d2 > 0.0:
-        return None
-    l22 = math.sqrt(d2)
-    y0 = b0 / l00
-    y1 = (b1 - l10 * y0) / l11
-    y2 = (b2 - l20 * y0 - l21 * y1) / l22
-    x2 = y2 / l22
-    x1 = (y1 - l21 * x2) / l11
-    x0 = (y0 - l10 * x1 - l20 * x2) / l00
-    if not (math.isfinite(x0) and math.isfinite(x1) and math.isfinite(x2)):
-        return None
-    return x0, x1, x2
+# The Cholesky solve in plain floats is the one the estimator always used.
+solve3 = solve3_floats
 
 
 def register(
@@ -714,7 +684,11 @@ def valid_points(
 
 
 def seam_shift(xy: FloatArray, breaks: BoolArray) -> int:
-    """See `estimator.segments.seam_shift`."""
+    """How far to roll a ring of points so that no straight run crosses its start.
+
+    At a break if there is one; else (a closed room seen without a gap) at the point farthest
+    from the first one, an extreme point of the outline and so a corner, not mid-wall.
+    """
     where = np.flatnonzero(breaks)
     if where.size:
         return int(where[0])
