@@ -92,11 +92,8 @@ def run(args: argparse.Namespace) -> int:
         return eval_map.run(args)
     import numpy as np
 
-    from drivers.carmen import LogError, iter_log, read_laser_offset, read_relations
+    from drivers.carmen import LogError, read_laser_offset, read_relations
     from estimator import make_estimator
-    from estimator.metrics import RelationScore, score
-    from estimator.odometry import OdometryTrack
-    from estimator.types import Pose2
 
     if not math.isfinite(args.sweep_s) or args.max_scans < 0 or min(args.interlace, args.every) < 1:
         print(
@@ -126,75 +123,22 @@ def run(args: argparse.Namespace) -> int:
 
     estimator = make_estimator(args.mode)
     recorder = _slam_recorder(estimator) if args.slam else None
-    track: OdometryTrack | None = None
-    clock = _MonotonicClock()
-    stamps: list[float] = []
-    log_stamps: list[float] = []  # of every scan read, those --every skips too
-    poses: list[tuple[float, float, float]] = []
-    odom_laser: list[tuple[float, float, float]] = []
-    times_s: list[float] = []
-    updated = fused = rejected = 0
-    from daemon.progress import log_scan_count, progress
-
-    bar = progress(
-        lambda: log_scan_count(args.log, limit=args.max_scans * args.every) // args.every,
-        desc=args.log.name,
-        unit="scan",
-        enabled=not (args.quiet or args.json),
-    )
     mcap = _open_mcap(args) if args.mcap is not None else None
     if mcap is False:
         return EX_CONFIG
     try:
-        scans = iter_log(args.log, sweep_s=args.sweep_s, interlace=args.interlace, stamp=args.stamp)
-        for k, item in enumerate(scans):
-            log_stamps.append(item.stamp_s)
-            if k % args.every:
-                continue
-            offset = item.laser_offset or header_offset or Pose2()
-            o = item.odom_robot.compose(offset)  # the laser's pose by wheel odometry
-            scan = item.scan
-            if args.odometry:
-                if track is None or track.mount != offset:
-                    track = OdometryTrack(mount=offset)
-                # A line's odometry is the base's pose at the line's scan, whatever its stamp
-                # says; some logs' stamps step back or bunch (Intel), so the scan and its
-                # odometry share a clock that only moves on.
-                scan = dataclasses.replace(scan, stamp_ns=clock.tick(scan.stamp_ns))
-                track.add(scan.stamp_ns, item.odom_robot)
-            # Estimator's own time per scan, all of it (update and the work it leaves for
-            # later), not the log parsing.
-            t0 = time.perf_counter()
-            estimate = estimator.update(scan, track)
-            estimator.finish()
-            times_s.append(time.perf_counter() - t0)
-            if recorder is not None:
-                recorder.observe(estimate)
-            updated += estimate.updated
-            fused += estimate.odometry_fused
-            rejected += estimate.lidar_rejected
-            p = estimate.pose
-            stamps.append(item.stamp_s)
-            poses.append((p.x_m, p.y_m, p.theta_rad))
-            odom_laser.append((o.x_m, o.y_m, o.theta_rad))
-            n = len(stamps)
-            bar.update()
-            if mcap:
-                mcap.add(scan, estimate, offset)
-            if args.max_scans and n >= args.max_scans:
-                break
+        run_ = _replay(args, estimator, header_offset, recorder, mcap)
     except (OSError, EOFError, LogError) as exc:
         print(f"lidarloc eval: {exc}", file=sys.stderr)
         return 1
     finally:
-        bar.close()
         if mcap:
             mcap.__exit__(None, None, None)
-    if not stamps:
+    if not run_.stamps:
         print(f"lidarloc eval: {args.log}: no FLASER or ROBOTLASER1 line", file=sys.stderr)
         return 1
+    stamps, poses = run_.stamps, run_.poses
 
-    stamps_a = np.array(stamps)
     poses_a = np.array(poses)
     slam: dict[str, Any] | None = None
     if recorder is not None:
@@ -213,11 +157,33 @@ def run(args: argparse.Namespace) -> int:
             for t, (x, y, th) in zip(stamps, poses, strict=True):
                 f.write(f"{t:.6f} {x:.6f} {y:.6f} {th:.6f}\n")
     if relations is not None:
-        mismatch = _relations_off_the_log(np.array(log_stamps), relations)
+        mismatch = _relations_off_the_log(np.array(run_.log_stamps), relations)
         if mismatch:
             print(f"lidarloc eval: {args.relations}: {mismatch}", file=sys.stderr)
             return 1
-    times_ms = np.array(times_s) * 1e3
+    result = _score(args, run_, poses_a, relations)
+    if slam:
+        result["slam"] = slam
+    if args.out:
+        result["out"] = str(args.out)
+    if mcap:
+        result["mcap"] = {"file": str(args.mcap), "messages": mcap.counts}
+    if args.json:
+        print(json.dumps(result))
+    else:
+        print(_table(result))
+    return 0
+
+
+def _score(args: argparse.Namespace, run_: _Replayed, poses: Any, relations: Any) -> dict[str, Any]:
+    """The figures of a replay (`eval --json`'s object): time per scan, counts, and with
+    `relations` the relations metric of `poses` and of the log's own wheel odometry."""
+    import numpy as np
+
+    from estimator.metrics import RelationScore, score
+
+    stamps_a = np.array(run_.stamps)
+    times_ms = np.array(run_.times_s) * 1e3
 
     def block(s: RelationScore) -> dict[str, Any]:
         return {
@@ -236,10 +202,10 @@ def run(args: argparse.Namespace) -> int:
         "interlace": args.interlace,
         "stamp": args.stamp,
         "every": args.every,
-        "scans": len(stamps),
-        "updated": updated,
-        "fused": fused,
-        "lidar_rejected": rejected,
+        "scans": len(run_.stamps),
+        "updated": run_.updated,
+        "fused": run_.fused,
+        "lidar_rejected": run_.rejected,
         "time_ms": {
             "median": round(float(np.median(times_ms)), 4),
             "p99": round(float(np.percentile(times_ms, 99)), 4),
@@ -247,25 +213,90 @@ def run(args: argparse.Namespace) -> int:
         },
     }
     if relations is not None:
-        local, every, missing = score(stamps_a, poses_a, relations)
-        odo_local, odo_all, _ = score(stamps_a, np.array(odom_laser), relations)
+        local, every, missing = score(stamps_a, poses, relations)
+        odo_local, odo_all, _ = score(stamps_a, np.array(run_.odom_laser), relations)
         result |= {
             "local": block(local),
             "all": block(every),
             "missing_relations": missing,
             "odometry": {"local": block(odo_local), "all": block(odo_all)},
         }
-    if slam:
-        result["slam"] = slam
-    if args.out:
-        result["out"] = str(args.out)
-    if mcap:
-        result["mcap"] = {"file": str(args.mcap), "messages": mcap.counts}
-    if args.json:
-        print(json.dumps(result))
-    else:
-        print(_table(result))
-    return 0
+    return result
+
+
+@dataclasses.dataclass
+class _Replayed:
+    """What a replay of a log gave, scan by scan (the kept scans: `--every`)."""
+
+    stamps: list[float] = dataclasses.field(default_factory=list)
+    log_stamps: list[float] = dataclasses.field(default_factory=list)  # every scan read
+    poses: list[tuple[float, float, float]] = dataclasses.field(default_factory=list)
+    odom_laser: list[tuple[float, float, float]] = dataclasses.field(default_factory=list)
+    times_s: list[float] = dataclasses.field(default_factory=list)
+    updated: int = 0
+    fused: int = 0
+    rejected: int = 0
+
+
+def _replay(
+    args: argparse.Namespace, estimator: Any, header_offset: Any, recorder: Any, mcap: Any
+) -> _Replayed:
+    """Run the log's scans through `estimator` (with its odometry if `--odometry`), feeding the
+    SLAM `recorder` and the `mcap` recording when given; raises what reading the log raises."""
+    from daemon.progress import log_scan_count, progress
+    from drivers.carmen import iter_log
+    from estimator.odometry import OdometryTrack
+    from estimator.types import Pose2
+
+    out = _Replayed()
+    track: OdometryTrack | None = None
+    clock = _MonotonicClock()
+    bar = progress(
+        lambda: log_scan_count(args.log, limit=args.max_scans * args.every) // args.every,
+        desc=args.log.name,
+        unit="scan",
+        enabled=not (args.quiet or args.json),
+    )
+    try:
+        scans = iter_log(args.log, sweep_s=args.sweep_s, interlace=args.interlace, stamp=args.stamp)
+        for k, item in enumerate(scans):
+            out.log_stamps.append(item.stamp_s)
+            if k % args.every:
+                continue
+            offset = item.laser_offset or header_offset or Pose2()
+            o = item.odom_robot.compose(offset)  # the laser's pose by wheel odometry
+            scan = item.scan
+            if args.odometry:
+                if track is None or track.mount != offset:
+                    track = OdometryTrack(mount=offset)
+                # A line's odometry is the base's pose at the line's scan, whatever its stamp
+                # says; some logs' stamps step back or bunch (Intel), so the scan and its
+                # odometry share a clock that only moves on.
+                scan = dataclasses.replace(scan, stamp_ns=clock.tick(scan.stamp_ns))
+                track.add(scan.stamp_ns, item.odom_robot)
+            # Estimator's own time per scan, all of it (update and the work it leaves for
+            # later), not the log parsing.
+            t0 = time.perf_counter()
+            estimate = estimator.update(scan, track)
+            estimator.finish()
+            out.times_s.append(time.perf_counter() - t0)
+            if recorder is not None:
+                recorder.observe(estimate)
+            out.updated += estimate.updated
+            out.fused += estimate.odometry_fused
+            out.rejected += estimate.lidar_rejected
+            p = estimate.pose
+            out.stamps.append(item.stamp_s)
+            out.poses.append((p.x_m, p.y_m, p.theta_rad))
+            out.odom_laser.append((o.x_m, o.y_m, o.theta_rad))
+            bar.update()
+            if mcap:
+                mcap.add(scan, estimate, offset)
+            if args.max_scans and len(out.stamps) >= args.max_scans:
+                break
+    finally:
+        bar.close()
+    return out
 
 
 def _open_mcap(args: argparse.Namespace) -> Any:
