@@ -175,8 +175,8 @@ class DaemonConfig(_Section, frozen=True, kw_only=True):
         gap_s: scans further apart than this are a gap: status turns degraded and the next
             pose is flagged `discontinuity`.
         reopen_after_s: an open device that delivered no scan for this long is reopened.
-        points_hz: how many scans a second carry their points on `corners` (for monitors;
-            0 = never). Lines and corners go with every scan.
+        points_hz: how many scans a second carry their points on `corners` (for monitors, e.g.
+            2; 0 = never, the default). Lines and corners go with every scan.
     """
 
     status_period_s: PositiveSeconds = 1.0
@@ -185,7 +185,9 @@ class DaemonConfig(_Section, frozen=True, kw_only=True):
     stall_s: PositiveSeconds = 2.0
     gap_s: PositiveSeconds = 0.5
     reopen_after_s: PositiveSeconds = 5.0
-    points_hz: Annotated[float, msgspec.Meta(ge=0.0, le=100.0)] = 2.0
+    # Off by default: with points on, an unthrottled soak lost a few poses in transport (the
+    # points share the corners' queue); a monitor's robot turns it on.
+    points_hz: Annotated[float, msgspec.Meta(ge=0.0, le=100.0)] = 0.0
 
     def __post_init__(self) -> None:
         if self.backoff_max_s < self.backoff_min_s:

@@ -531,7 +531,10 @@ class RobustEstimator:
         offsets = scan.time_offsets_s
         if offsets is not None and offsets.shape == scan.ranges_m.shape:
             tau = offsets[ok]
-            if not np.all(np.isfinite(tau)):
+            # Beam times a second or more from the stamp are a clock gone wrong (a replay
+            # squeezed in time, a device clock resynchronising), not a sweep: deskewing by
+            # them would move points by kilometres. The scan is then taken as instantaneous.
+            if not np.all(np.isfinite(tau)) or (tau.size and np.abs(tau).max() > MAX_SWEEP_S):
                 tau = None
         # (The spacing: the mean beam step, wrapped, so that a scan crossing ±π is no special
         # case.)
@@ -706,6 +709,8 @@ def _inverse3(m: FloatArray) -> FloatArray:
     return np.asarray(np.linalg.inv(0.5 * (m + m.T)))
 
 
+# No 2-D lidar sweeps slower than 1 Hz: beam times further from the stamp are wrong.
+MAX_SWEEP_S = 1.0
 # A scan whose beams cover this share of a turn is a 360° scan (a few beams may be missing).
 FULL_TURN_SHARE = 0.95
 # Points off the lines must spread at least this much (σ of their smaller axis) to fix a pose.

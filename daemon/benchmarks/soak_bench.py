@@ -337,9 +337,31 @@ def run_soak(
 
     with tempfile.TemporaryDirectory(prefix="lidarloc-soak-") as tmp:
         config = Path(tmp, "soak.toml")
+        # The soak pushes poses at ~20× a real lidar's rate: Zenoh's DROP policy (a slow
+        # subscriber never stalls the daemon) drops a message its link cannot take within
+        # 1 ms, which at that rate loses about one pose in 400 to the machine's scheduling,
+        # not to the daemon. The soak lets the link wait 200 ms, so that what it counts as
+        # lost is the daemon's (the policy itself is tested in tests/reliability).
+        zenoh_cfg = Path(tmp, "zenoh.json5")
+        zenoh_cfg.write_text(
+            json.dumps(
+                {
+                    "transport": {
+                        "link": {
+                            "tx": {
+                                "queue": {
+                                    "congestion_control": {"drop": {"wait_before_drop": 200_000}}
+                                }
+                            }
+                        }
+                    }
+                }
+            )
+        )
         config.write_text(
             f'[robot]\nid = "soak"\n[lidar]\nmodel = "rplidar"\nport = "{device.path}"\n'
-            f'[zenoh]\nlisten = ["{endpoint}"]\n[log]\nlevel = "warning"\nformat = "json"\n'
+            f'[zenoh]\nlisten = ["{endpoint}"]\nconfig_file = "{zenoh_cfg}"\n'
+            '[log]\nlevel = "warning"\nformat = "json"\n'
             f'[odometry]\nsource = "{"zenoh" if odometry_hz > 0 else "none"}"\n'
         )
         log_path = Path(tmp, "daemon.log")
@@ -364,7 +386,20 @@ def run_soak(
                             "the daemon did not come up:\n" + log_path.read_text()[-2000:]
                         ) from None
                     time.sleep(0.1)
-            sub = session.declare_subscriber("robots/soak/lidarloc/*", on_sample)
+            # A FIFO channel, drained by a thread of ours, not a Python callback on Zenoh's own
+            # thread: a callback that waits for the GIL (the main thread sampling /proc, another
+            # job on the machine) backs the link up, and the daemon then drops poses (its
+            # publishers' congestion control is DROP: a slow subscriber never stalls it).
+            sub = session.declare_subscriber(
+                "robots/soak/lidarloc/*", zenoh.handlers.FifoChannel(1 << 20)
+            )
+
+            def drain() -> None:
+                for sample in sub:  # ends when the subscriber is undeclared
+                    on_sample(sample)
+
+            drainer = threading.Thread(target=drain, daemon=True)
+            drainer.start()
             if odometry_hz > 0:
                 base = BasePublisher(session, keys.base_odom, odometry_hz)
                 base.start()
@@ -392,8 +427,21 @@ def run_soak(
             if base is not None:
                 base.close()
             final = _query_status(session, keys.status, codec)
-            time.sleep(0.3)  # the last poses in flight
+            # The last poses in flight: a subscriber starved of CPU (another job on the machine)
+            # can be seconds behind; wait until it has them all, or has stopped receiving.
+            wait_until_s, last_count, still_since = time.monotonic() + 10.0, -1, time.monotonic()
+            while time.monotonic() < wait_until_s:
+                with lock:
+                    got, first = received["poses"], max(received["first_seq"], 0)
+                if got >= final.counters.poses - first:
+                    break
+                if got != last_count:
+                    last_count, still_since = got, time.monotonic()
+                elif time.monotonic() - still_since > 1.0:
+                    break  # nothing more is coming: what is missing was lost
+                time.sleep(0.05)
             sub.undeclare()  # type: ignore[no-untyped-call]
+            drainer.join(2.0)  # the channel ends with the subscriber
         finally:
             if base is not None:
                 base.close()

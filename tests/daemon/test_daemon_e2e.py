@@ -54,7 +54,8 @@ def rig(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Rig]:
     fake = make_fake("rplidar", link=link, history=600)
     fake.start()
     port = free_port()
-    daemon = DaemonProcess(tmp, "r1", daemon_config("r1", port, port=str(link)))
+    config = daemon_config("r1", port, port=str(link), extra="[daemon]\npoints_hz = 2.0")
+    daemon = DaemonProcess(tmp, "r1", config)
     endpoint = f"tcp/127.0.0.1:{port}"
     client = client_session(endpoint)
     collector = Collector(client, KEYS.all)
@@ -134,7 +135,7 @@ class TestStream:
             assert pose.frame == "odom"
 
     def test_corners_carry_the_lines_and_a_few_times_a_second_the_points(self, rig: Rig) -> None:
-        """Every corners message has its scan's lines; about `points_hz` (2) a second also carry
+        """Every corners message has its scan's lines; about `points_hz` (2 here) a second carry
         the scan's points, thinned to at most 360, all finite; the lines lie on those points."""
         since = time.monotonic()
         time.sleep(3.0)

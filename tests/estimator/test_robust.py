@@ -3,6 +3,7 @@ motion distortion and bad scans."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -273,3 +274,21 @@ def test_finish_builds_the_keyframe_index_early_and_changes_nothing() -> None:
         built_early += kf is not None and kf._index is not None
         assert (a.pose, a.covariance.tolist()) == (b.pose, b.covariance.tolist())
     assert built_early == len(scans)  # every keyframe's index was ready before its first use
+
+
+def test_beam_times_from_a_clock_gone_wrong_are_not_used_for_deskew() -> None:
+    """Beam times a second or more from the stamp (a replay squeezed in time, a device clock
+    resynchronising) are no sweep: the scan is taken as instantaneous, exactly as if it had no
+    beam times, instead of its points being moved by kilometres."""
+    walls = room()
+    still = [
+        sweep_scan(walls, Pose2(0.1 * k, 0.0, 0.0), (0.0, 0.0, 0.0), k * 100_000_000)
+        for k in range(4)
+    ]
+    bad = [dataclasses.replace(s, time_offsets_s=s.time_offsets_s * 1e5) for s in still]
+    plain = [dataclasses.replace(s, time_offsets_s=None) for s in still]
+    with_bad, without = RobustEstimator(), RobustEstimator()
+    for b, p in zip(bad, plain, strict=True):
+        est_b, est_p = with_bad.update(b), without.update(p)
+        assert est_b.updated and est_b.pose == est_p.pose
+        assert np.all(np.abs(est_b.lines) < 20.0)

@@ -39,6 +39,7 @@ def daemon_toml(robot: str, router: str, seed: int) -> str:
         f'[robot]\nid = "{robot}"\n[lidar]\nmodel = "sim"\n'
         f'[zenoh]\nmode = "client"\nlisten = []\nconnect = ["{router}"]\n'
         f'[log]\nformat = "json"\nlevel = "info"\n[sim]\nseed = {seed}\n'
+        "[daemon]\npoints_hz = 2.0\n"  # the page draws the scans' points too
     )
 
 
