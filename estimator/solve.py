@@ -58,6 +58,30 @@ def apply(x: FloatArray, pts: FloatArray) -> FloatArray:
     )
 
 
+Upper = tuple[float, float, float, float, float, float]  # a00, a01, a02, a11, a12, a22
+Vec3 = tuple[float, float, float]
+
+
+def prior_step(h: Upper, g: Vec3, p: Upper, e: Vec3) -> Vec3 | None:
+    """The Gauss-Newton step of a solve pulled towards a prior: (H + P) δ = −(g + P e), where
+    `e` is the current estimate's offset from the prior and P its information (upper
+    triangles). None when H + P is not positive definite."""
+    h00, h01, h02, h11, h12, h22 = h
+    p00, p01, p02, p11, p12, p22 = p
+    e0, e1, e2 = e
+    return solve3_floats(
+        h00 + p00,
+        h01 + p01,
+        h02 + p02,
+        h11 + p11,
+        h12 + p12,
+        h22 + p22,
+        -(g[0] + p00 * e0 + p01 * e1 + p02 * e2),
+        -(g[1] + p01 * e0 + p11 * e1 + p12 * e2),
+        -(g[2] + p02 * e0 + p12 * e1 + p22 * e2),
+    )
+
+
 def solve3(a: FloatArray, b: FloatArray) -> FloatArray | None:
     """x with a x = b for a symmetric positive definite 3×3 `a` (see `solve3_floats`).
 

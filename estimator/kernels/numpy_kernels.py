@@ -13,7 +13,7 @@ import math
 import numpy as np
 import numpy.typing as npt
 
-from estimator.solve import solve3_floats
+from estimator.solve import prior_step, solve3_floats
 
 FloatArray = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]
@@ -507,16 +507,11 @@ def register(
         # Pull towards the prediction: + P (x − x_prior) in the gradient, + P in H.
         e0, e1 = x_m - px0, y_m - py0
         e2 = math.remainder(theta - pth0, math.tau)
-        step = solve3(
-            h00 + p00,
-            h01 + p01,
-            h02 + p02,
-            h11 + p11,
-            h12 + p12,
-            h22 + p22,
-            -(g0 + p00 * e0 + p01 * e1 + p02 * e2),
-            -(g1 + p01 * e0 + p11 * e1 + p12 * e2),
-            -(g2 + p02 * e0 + p12 * e1 + p22 * e2),
+        step = prior_step(
+            (h00, h01, h02, h11, h12, h22),
+            (g0, g1, g2),
+            (p00, p01, p02, p11, p12, p22),
+            (e0, e1, e2),
         )
         if step is None:
             return x0.copy(), np.zeros((3, 3)), 0.0, 0.0, 0, False

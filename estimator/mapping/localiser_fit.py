@@ -19,7 +19,7 @@ import numpy as np
 
 from estimator.mapping.map_index import COL_NX, COL_NY, COL_RHO, COL_RHO2, COL_W, COL_W2, MapIndex
 from estimator.scan import FloatArray
-from estimator.solve import solve3_floats
+from estimator.solve import prior_step
 
 CONVERGED_M = 1e-4
 CONVERGED_RAD = 1e-5
@@ -129,16 +129,11 @@ def fit_to_map(
         h = (h00, h01, h02, h11, h12, h22)
         e0, e1 = x_m - px0, y_m - py0
         e2 = math.remainder(theta - pth0, math.tau)
-        step = solve3_floats(
-            h00 + p00,
-            h01 + p01,
-            h02 + p02,
-            h11 + p11,
-            h12 + p12,
-            h22 + p22,
-            -(g0 + p00 * e0 + p01 * e1 + p02 * e2),
-            -(g1 + p01 * e0 + p11 * e1 + p12 * e2),
-            -(g2 + p02 * e0 + p12 * e1 + p22 * e2),
+        step = prior_step(
+            (h00, h01, h02, h11, h12, h22),
+            (g0, g1, g2),
+            (p00, p01, p02, p11, p12, p22),
+            (e0, e1, e2),
         )
         if step is None:
             ok = False
