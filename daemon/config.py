@@ -185,8 +185,8 @@ class DaemonConfig(_Section, frozen=True, kw_only=True):
     stall_s: PositiveSeconds = 2.0
     gap_s: PositiveSeconds = 0.5
     reopen_after_s: PositiveSeconds = 5.0
-    # Off by default: with points on, an unthrottled soak lost a few poses in transport (the
-    # points share the corners' queue); a monitor's robot turns it on.
+    # Off by default: a 360-beam scan's points are ~6 KB of JSON, ten times a corners message,
+    # and only a monitor draws them; a robot watched by one turns it on.
     points_hz: Annotated[float, msgspec.Meta(ge=0.0, le=100.0)] = 0.0
 
     def __post_init__(self) -> None:
