@@ -327,8 +327,10 @@ class Daemon:
                 if self.healthy(now_s):
                     sdnotify.watchdog()
                 next_ping_s = now_s + watchdog_s
-            if not all(thread.is_alive() for thread in self._threads):
-                dead = [t.name for t in self._threads if not t.is_alive()]
+            dead = [t.name for t in self._threads if not t.is_alive()]
+            # A thread that ended because a signal set `stop` meanwhile (the reader leaves its
+            # backoff at once) has not died: this loop is about to end with 0.
+            if dead and not self.stop.is_set():
                 log.error("thread_died", threads=dead)
                 return 1
         return 0
