@@ -9,7 +9,11 @@ on stderr), 1 if a thread died or the Zenoh session could not be opened.
 from __future__ import annotations
 
 import argparse
+import gc
+import signal
 import sys
+import threading
+from collections.abc import Callable
 from typing import TYPE_CHECKING, NoReturn
 
 from daemon.cli import EX_CONFIG, version
@@ -75,10 +79,23 @@ def watch_hint(config: Config) -> str:
     )
 
 
+def stop_on_signal(stop: threading.Event, received: list[str]) -> Callable[[int, object], None]:
+    """A SIGTERM/SIGINT handler that sets `stop` and notes the signal's name in `received`.
+
+    Only that: the main thread waits on `stop` and does the shutdown itself. It must not log:
+    a handler runs in the main thread between two bytecodes, possibly inside a log write that
+    holds structlog's file lock, which is not reentrant (a SIGTERM there hung the daemon).
+    """
+
+    def on_signal(signum: int, _frame: object) -> None:
+        received.append(signal.Signals(signum).name)
+        stop.set()
+
+    return on_signal
+
+
 def _serve(config: Config) -> int:
     import os
-    import signal
-    import threading
 
     import zenoh
 
@@ -94,12 +111,8 @@ def _serve(config: Config) -> int:
     session_config(config.zenoh)  # refuse a bad Zenoh config before touching any device
 
     stop = threading.Event()
-
-    def on_signal(signum: int, _frame: object) -> None:
-        # Only set a flag: the main thread waits on `stop` and does the shutdown itself.
-        log.info("signal", signal=signal.Signals(signum).name)
-        stop.set()
-
+    received: list[str] = []  # the signals, logged once the daemon has stopped
+    on_signal = stop_on_signal(stop, received)
     signal.signal(signal.SIGTERM, on_signal)
     signal.signal(signal.SIGINT, on_signal)
     try:
@@ -112,7 +125,14 @@ def _serve(config: Config) -> int:
             daemon = Daemon(config, device, stop, version(), estimator=estimator)
             if sys.stderr.isatty():  # a person at a terminal, not systemd's journal
                 print(watch_hint(config), file=sys.stderr)
-            return daemon.serve()
+            # What is loaded now (numba, Zenoh, numpy: ~10⁵ objects) lives as long as the
+            # process: out of the collector's sight, a full collection, which stalls every
+            # thread, takes 0.01 ms instead of ~0.1 s.
+            gc.collect()
+            gc.freeze()
+            code = daemon.serve()
+            log.info("exit", code=code, signals=received)
+            return code
     except ConfigError:
         raise
     except SessionError as exc:

@@ -61,5 +61,12 @@ def test_a_terminal_is_told_how_to_watch_and_a_file_is_not(tmp_path: Path) -> No
                 time.sleep(0.1)
         finally:
             proc.send_signal(signal.SIGTERM)
-            proc.wait(10)
+            try:
+                proc.wait(10)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
+                # the daemon dumps its threads' stacks 3 s into a shutdown: they say where
+                said = log.read_text()[-6000:]
+                raise AssertionError(f"no exit 10 s after SIGTERM:\n{said}") from None
     assert b"watch it" not in log.read_bytes()
