@@ -44,7 +44,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     build.add_argument(
         "--resolution", type=float, default=0.05, help="occupancy grid cell size (m)"
     )
-    build.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    build.add_argument("--quiet", action="store_true", help="no progress bar on stderr")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -61,6 +61,7 @@ def run(args: argparse.Namespace) -> int:
     except RuntimeError as exc:
         print(f"lidarloc map build: {exc}", file=sys.stderr)
         return EX_CONFIG
+    from daemon.progress import log_scan_count, progress
     from estimator.mapping.builder import Recorder
     from estimator.robust import RobustEstimator
 
@@ -70,18 +71,28 @@ def run(args: argparse.Namespace) -> int:
     cpu_started = time.process_time()
     first_s = last_s = None
     n = 0
+    # A log's scans are counted for the bar's total; a capture's are not (they are only known
+    # once its driver has decoded them): a counter with a rate.
     try:
-        for stamp_s, scan, track in replay(args.log, args.odometry, args.sweep_s, args.stamp):
-            recorder.observe(estimator.update(scan, track))
-            estimator.finish()
-            first_s = stamp_s if first_s is None else first_s
-            last_s = stamp_s
-            n += 1
-            if not args.quiet and n % 2000 == 0:
-                print(f"  {n} scans, {time.perf_counter() - started:.0f} s", file=sys.stderr)
+        bar = progress(
+            None if _is_capture(args.log) else (lambda: log_scan_count(args.log)),
+            desc=f"map {args.log.name}",
+            unit="scan",
+            enabled=not args.quiet,
+        )
+        with bar:
+            for stamp_s, scan, track in replay(args.log, args.odometry, args.sweep_s, args.stamp):
+                recorder.observe(estimator.update(scan, track))
+                estimator.finish()
+                first_s = stamp_s if first_s is None else first_s
+                last_s = stamp_s
+                n += 1
+                bar.update()
     except ReplayError as exc:
         print(f"lidarloc map build: {exc}", file=sys.stderr)
         return EX_CONFIG
+    if bar.shown:  # the graph's passes take a while too; the bar is gone, say what runs
+        print(f"lidarloc map build: {n} scans tracked, optimising the pose graph", file=sys.stderr)
     if n == 0 or not recorder.keyframes:
         print(f"lidarloc map build: {args.log}: no usable scan", file=sys.stderr)
         return EX_CONFIG

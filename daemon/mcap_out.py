@@ -6,6 +6,8 @@ one process never share channels). Per robot, topics under `/robots/{robot}/`:
 | topic      | schema                   | what                                               |
 |------------|--------------------------|----------------------------------------------------|
 | `scan`     | foxglove.LaserScan       | the ranges, frame `laser` (no return: +inf)        |
+| `points`   | foxglove.PointCloud      | a live daemon's thinned scan points (x, y float32, |
+|            |                          | frame `laser`), when it sends them (`points_hz`)   |
 | `pose`     | foxglove.PoseInFrame     | the robot (base_link) in `odom`                    |
 | `/tf`      | foxglove.FrameTransforms | odom → base_link and base_link → laser, every pose |
 | `features` | foxglove.SceneUpdate     | the scan's lines (a line list) and corners         |
@@ -122,6 +124,28 @@ class McapRecording:
             intensities=[] if scan.intensities is None else scan.intensities.tolist(),
         )
         self._log(_topic(robot, "scan"), "LaserScan", msg, t)
+
+    def points(self, robot: str, stamp_ns: int, xy: FloatArray) -> None:
+        """A scan's points (n × 2, m, laser frame) as a PointCloud: what a live daemon sends
+        of its scans (thinned, `corners.points`), where a log's full scan is a LaserScan."""
+        from foxglove.messages import PackedElementField, PackedElementFieldNumericType, PointCloud
+
+        if xy.shape[0] == 0:
+            return
+        t = self._stamp(robot, "points", stamp_ns)
+        f32 = PackedElementFieldNumericType.Float32
+        msg = PointCloud(
+            timestamp=_timestamp(t),
+            frame_id=self.frame(robot, "laser"),
+            pose=_pose3(Pose2()),
+            point_stride=8,
+            fields=[
+                PackedElementField(name="x", offset=0, type=f32),
+                PackedElementField(name="y", offset=4, type=f32),
+            ],
+            data=np.ascontiguousarray(xy, dtype="<f4").tobytes(),
+        )
+        self._log(_topic(robot, "points"), "PointCloud", msg, t)
 
     def pose(
         self,

@@ -6,9 +6,10 @@ robot, under `/robots/{robot}/` (see `daemon.mcap_out`): `pose` (foxglove.PoseIn
 (odom → base_link → laser, the laser's mount from `--mount`), `features` (foxglove.SceneUpdate:
 the scan's lines, and its corners as spheres, green when matched) and `status` (JSON). With
 `--map DIR` the map is written once as a foxglove.Grid. Log times are the messages' own stamps
-(sensor time of the scan for pose and corners). The live daemon sends its scans' points only a
-few times a second, thinned, for monitors (`corners.points`): a recording of the full scans is
-`eval --mcap` on a log or capture.
+(sensor time of the scan for pose and corners). A daemon with `[daemon] points_hz` set sends
+some scans' points, thinned (`corners.points`): they are written as `points`
+(foxglove.PointCloud). A recording of every full scan (foxglove.LaserScan) is `eval --mcap` on a
+log or a capture (`lidarloc capture`).
 
 Stops after `--seconds` (default: at Ctrl-C or SIGTERM) and prints what it wrote. Exit codes: 0,
 1 when nothing could be reached or nothing arrived, 78 for a bad argument file (map, mount).
@@ -170,6 +171,8 @@ def run(args: argparse.Namespace) -> int:
                 matched = np.array([c.matched for c in msg.corners], dtype=bool)
                 ends = np.array([(s.x1, s.y1, s.x2, s.y2) for s in msg.lines]).reshape(-1, 2, 2)
                 recording.features(robot, msg.stamp_ns, ends, xy, matched)
+                if msg.points:
+                    recording.points(robot, msg.stamp_ns, np.array(msg.points, np.float64))
             elif isinstance(msg, Status):
                 recording.status(robot, msg.stamp_ns, to_builtins(msg))
         sub.undeclare()  # type: ignore[no-untyped-call]

@@ -46,6 +46,7 @@ from pathlib import Path
 from typing import Any, TypeVar
 
 from daemon.benchmarks.process import free_port, memory_mb, stop
+from daemon.progress import progress
 
 GROWTH_AIM_MB = 5.0
 _T = TypeVar("_T")
@@ -295,6 +296,7 @@ def run_soak(
     sample_s: float = 0.5,
     timeout_s: float = 3600.0,
     odometry_hz: float = 0.0,
+    show_progress: bool = False,
 ) -> SoakResult:
     """Run the daemon on the soak device until `n_scans` revolutions are through; measure it.
 
@@ -411,15 +413,19 @@ def run_soak(
             samples: list[tuple[float, int, float]] = []
             fd_samples: list[tuple[float, int, int, int]] = []
             end_by = started + timeout_s
-            while not device.done.is_set():
-                if proc.poll() is not None:
-                    raise RuntimeError("the daemon died:\n" + log_path.read_text()[-2000:])
-                if time.monotonic() > end_by:
-                    raise RuntimeError(f"soak exceeded {timeout_s} s")
-                now_s, sent = time.monotonic() - started, device.sent
-                samples.append((now_s, sent, memory_mb(proc.pid)[0]))
-                fd_samples.append((now_s, sent, open_fds(proc.pid), thread_count(proc.pid)))
-                device.done.wait(sample_s)
+            bar = progress(n_scans, desc="soak", unit="scan", enabled=show_progress)
+            with bar:
+                while not device.done.is_set():
+                    if proc.poll() is not None:
+                        raise RuntimeError("the daemon died:\n" + log_path.read_text()[-2000:])
+                    if time.monotonic() > end_by:
+                        raise RuntimeError(f"soak exceeded {timeout_s} s")
+                    now_s, sent = time.monotonic() - started, device.sent
+                    samples.append((now_s, sent, memory_mb(proc.pid)[0]))
+                    fd_samples.append((now_s, sent, open_fds(proc.pid), thread_count(proc.pid)))
+                    bar.update(sent - (samples[-2][1] if len(samples) > 1 else 0))
+                    bar.set_postfix(f"RSS {samples[-1][2]:.1f} MB, fds {fd_samples[-1][2]}")
+                    device.done.wait(sample_s)
             elapsed_s = _drain(proc.pid, session, keys.status, codec) - started
             now_s = time.monotonic() - started
             samples.append((now_s, device.sent, memory_mb(proc.pid)[0]))
@@ -535,6 +541,7 @@ def main(argv: list[str]) -> int:
         sample_s=sample_s,
         timeout_s=max(3600.0, args.scans / 100.0),
         odometry_hz=args.odometry_hz,
+        show_progress=not args.json,
     )
     figures = result.as_dict()
     if args.json:

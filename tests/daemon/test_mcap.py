@@ -24,7 +24,7 @@ from mcap.reader import make_reader
 from mcap_protobuf.decoder import DecoderFactory
 
 from drivers.carmen import FLASER_NO_RETURN_M, flaser_angles_rad, iter_log
-from protocol.messages import Pose
+from protocol.messages import Corners, Pose
 
 ROOT = Path(__file__).resolve().parents[2]
 LOG_EPOCH_S = 1_000_000_000.0  # the simulated log's clock, Unix-like
@@ -205,7 +205,9 @@ def test_eval_mcap_with_a_map_adds_a_grid(tmp_path: Path) -> None:
 
 def test_record_writes_what_a_live_daemon_publishes(tmp_path: Path, port: int) -> None:
     robot = "rec-01"
-    daemon = DaemonProcess(tmp_path, "daemon", daemon_config(robot, port))
+    # the points of two scans a second, as a monitor's robot sends them
+    config = daemon_config(robot, port, extra="[daemon]\npoints_hz = 2.0")
+    daemon = DaemonProcess(tmp_path, "daemon", config)
     session = None
     try:
         endpoint = f"tcp/127.0.0.1:{port}"
@@ -224,6 +226,7 @@ def test_record_writes_what_a_live_daemon_publishes(tmp_path: Path, port: int) -
         )
         time.sleep(0.2)
         published = {p.stamp_ns: p for p in seen.messages(Pose)}
+        points = {c.stamp_ns: c.points for c in seen.messages(Corners) if c.points}
         seen.close()
     finally:
         if session is not None:
@@ -234,7 +237,7 @@ def test_record_writes_what_a_live_daemon_publishes(tmp_path: Path, port: int) -
 
     channels, messages = read_mcap(rec)
     base = f"/robots/{robot}"
-    topics = {f"{base}/pose", "/tf", f"{base}/features", f"{base}/status"}
+    topics = {f"{base}/pose", "/tf", f"{base}/features", f"{base}/status", f"{base}/points"}
     if with_map:
         assert channels.pop("/map") == ("foxglove.Grid", "protobuf", 1)
         ((_, grid),) = messages.pop("/map")
@@ -249,6 +252,13 @@ def test_record_writes_what_a_live_daemon_publishes(tmp_path: Path, port: int) -
     assert channels["/tf"][2] == n_pose
     assert abs(channels[f"{base}/features"][2] - n_pose) <= 2  # corners come with each pose
     assert channels[f"{base}/status"][2] >= 2  # 1 Hz
+    assert channels[f"{base}/points"][:2] == ("foxglove.PointCloud", "protobuf")
+    assert 2 <= channels[f"{base}/points"][2] <= 10  # 2 a second for 3 s
+    for log_time, cloud in messages[f"{base}/points"]:
+        assert cloud.frame_id == f"{robot}/laser" and cloud.point_stride == 8
+        xy = np.frombuffer(cloud.data, "<f4").reshape(-1, 2)
+        assert xy.shape[0] > 100  # the sim's 360 beams, thinned to at most 360
+        assert xy == pytest.approx(np.array(points[log_time]), abs=2e-6)  # what was sent
     for topic in channels:
         assert increasing([t for t, _ in messages[topic]]), topic
     # Every recorded pose is one the daemon published, at its sensor time, with its values.

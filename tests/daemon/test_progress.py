@@ -27,12 +27,12 @@ def sim_log(tmp_path: Path) -> Path:
     return log
 
 
-def eval_on_pty(*args: str) -> tuple[int, str, str]:
-    """`lidarloc eval ARGS` with stderr on a pty: (exit code, stdout, what the terminal got)."""
+def on_pty(*args: str) -> tuple[int, str, str]:
+    """`lidarloc ARGS` with stderr on a pty: (exit code, stdout, what the terminal got)."""
     master, slave = pty.openpty()
     try:
         proc = subprocess.Popen(
-            [sys.executable, "-m", "daemon", "eval", *args],
+            [sys.executable, "-m", "daemon", *args],
             cwd=ROOT,
             stdout=subprocess.PIPE,
             stderr=slave,
@@ -60,7 +60,7 @@ def eval_on_pty(*args: str) -> tuple[int, str, str]:
 
 
 def test_eval_draws_a_bar_on_a_terminal(sim_log: Path, tmp_path: Path) -> None:
-    code, out, terminal = eval_on_pty(str(sim_log), "--out", str(tmp_path / "t.txt"))
+    code, out, terminal = on_pty("eval", str(sim_log), "--out", str(tmp_path / "t.txt"))
     assert code == 0, terminal
     assert "sim.clf" in terminal and f"/{N_SCANS}" in terminal  # desc and the counted total
     assert "\r" in terminal  # redrawn in place
@@ -69,10 +69,23 @@ def test_eval_draws_a_bar_on_a_terminal(sim_log: Path, tmp_path: Path) -> None:
 
 @pytest.mark.parametrize("flag", ["--quiet", "--json"])
 def test_eval_is_quiet_on_a_terminal_when_asked(sim_log: Path, tmp_path: Path, flag: str) -> None:
-    code, out, terminal = eval_on_pty(str(sim_log), "--out", str(tmp_path / "t.txt"), flag)
+    code, out, terminal = on_pty("eval", str(sim_log), "--out", str(tmp_path / "t.txt"), flag)
     assert code == 0
     assert terminal == ""
     assert out
+
+
+def test_map_build_draws_a_bar_then_says_it_optimises(sim_log: Path, tmp_path: Path) -> None:
+    pytest.importorskip("gtsam", reason="map building needs the map extra (gtsam)")
+    code, out, terminal = on_pty("map", "build", str(sim_log), "--out", str(tmp_path / "m"))
+    assert code == 0, terminal
+    assert "map sim.clf" in terminal and f"/{N_SCANS}" in terminal and "\r" in terminal
+    assert f"{N_SCANS} scans tracked, optimising the pose graph" in terminal
+    assert "map written to" in out
+    code, out, terminal = on_pty(
+        "map", "build", str(sim_log), "--out", str(tmp_path / "q"), "--quiet"
+    )
+    assert code == 0 and terminal == "" and "map written to" in out
 
 
 def test_eval_is_silent_off_a_terminal(sim_log: Path, tmp_path: Path) -> None:
