@@ -42,7 +42,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from daemon.benchmarks.process import cpu_s, free_port, memory_mb, stop
+from daemon.benchmarks.process import cpu_s, dies_with_us, free_port, memory_mb, stop
 
 CASES = {
     "rplidar-10hz": ("rplidar", 10.0, 360),
@@ -245,7 +245,7 @@ def run_case(case: str, seconds: float, warmup: float, *, odometry: bool = False
         )
         log = Path(tmp, "daemon.log").open("wb")  # noqa: SIM115 (closed in the finally below)
         proc = subprocess.Popen(
-            [sys.executable, "-m", "daemon", "run", "--config", str(config)],
+            dies_with_us([sys.executable, "-m", "daemon", "run", "--config", str(config)]),
             stdout=log,
             stderr=subprocess.STDOUT,
         )

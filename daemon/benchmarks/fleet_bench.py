@@ -43,7 +43,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from daemon.benchmarks.process import cpu_s, free_port, memory_mb, stop
+from daemon.benchmarks.process import cpu_s, dies_with_us, free_port, memory_mb, stop
 
 ROOT = Path(__file__).resolve().parents[2]
 SELF = (sys.executable, "-m", "daemon.benchmarks.fleet_bench")  # the router and robot processes
@@ -103,7 +103,7 @@ class Router:
 
     def start(self) -> None:
         self.proc = subprocess.Popen(
-            [*SELF, "--role", "router", "--endpoint", self.endpoint],
+            dies_with_us([*SELF, "--role", "router", "--endpoint", self.endpoint]),
             cwd=ROOT,
             stdout=subprocess.PIPE,
             stderr=subprocess.DEVNULL,
@@ -381,7 +381,9 @@ def run_fleet(
                 with Path(tmp, f"{robot}.log").open("wb") as log:
                     procs.append(
                         subprocess.Popen(
-                            [sys.executable, "-m", "daemon", "run", "--config", str(config)],
+                            dies_with_us(
+                                [sys.executable, "-m", "daemon", "run", "--config", str(config)]
+                            ),
                             cwd=ROOT,
                             stdout=log,
                             stderr=subprocess.STDOUT,
@@ -421,15 +423,17 @@ def run_fleet(
                 group = light_names[first : first + ROBOTS_PER_PROCESS]
                 publishers.append(
                     subprocess.Popen(
-                        [
-                            *SELF,
-                            "--role=robots",
-                            f"--endpoint={endpoint}",
-                            f"--names={','.join(group)}",
-                            f"--start-at-ns={start_at_ns}",
-                            f"--seconds={seconds}",
-                            f"--rate-hz={rate_hz}",
-                        ],
+                        dies_with_us(
+                            [
+                                *SELF,
+                                "--role=robots",
+                                f"--endpoint={endpoint}",
+                                f"--names={','.join(group)}",
+                                f"--start-at-ns={start_at_ns}",
+                                f"--seconds={seconds}",
+                                f"--rate-hz={rate_hz}",
+                            ]
+                        ),
                         cwd=ROOT,
                         stdout=subprocess.PIPE,
                         text=True,

@@ -4,9 +4,11 @@ from /proc, and a clean stop."""
 from __future__ import annotations
 
 import os
+import shutil
 import signal
 import socket
 import subprocess
+from collections.abc import Sequence
 from pathlib import Path
 
 
@@ -15,6 +17,18 @@ def free_port() -> int:
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
         sock.bind(("127.0.0.1", 0))
         return int(sock.getsockname()[1])
+
+
+def dies_with_us(argv: Sequence[str]) -> list[str]:
+    """`argv` run so that the kernel sends it SIGTERM when this benchmark dies.
+
+    A benchmark killed outright (SIGKILL, an OOM, a closed terminal) never reaches the `finally`
+    that stops its daemons: an orphaned soak daemon once held a pty for hours, and new ptys reuse
+    its number. `setpriv --pdeathsig` (util-linux, on every Debian) arms the parent-death signal
+    and execs the command, so the pid is the command's; without setpriv, `argv` as it is.
+    """
+    setpriv = shutil.which("setpriv")
+    return [setpriv, "--pdeathsig", "TERM", "--", *argv] if setpriv else list(argv)
 
 
 def cpu_s(pid: int) -> float:

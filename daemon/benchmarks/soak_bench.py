@@ -45,7 +45,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TypeVar
 
-from daemon.benchmarks.process import free_port, memory_mb, stop
+from daemon.benchmarks.process import dies_with_us, free_port, memory_mb, stop
 from daemon.progress import progress
 
 GROWTH_AIM_MB = 5.0
@@ -369,7 +369,7 @@ def run_soak(
         log_path = Path(tmp, "daemon.log")
         with log_path.open("wb") as log:
             proc = subprocess.Popen(
-                [sys.executable, "-m", "daemon", "run", "--config", str(config)],
+                dies_with_us([sys.executable, "-m", "daemon", "run", "--config", str(config)]),
                 stdout=log,
                 stderr=subprocess.STDOUT,
             )
