@@ -42,7 +42,15 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from daemon.benchmarks.process import cpu_s, dies_with_us, free_port, memory_mb, stop
+from daemon.benchmarks.process import (
+    DAEMON_UP_S,
+    cpu_s,
+    dies_with_us,
+    free_port,
+    memory_mb,
+    stop,
+    warm_kernels,
+)
 
 CASES = {
     "rplidar-10hz": ("rplidar", 10.0, 360),
@@ -236,6 +244,7 @@ def run_case(case: str, seconds: float, warmup: float, *, odometry: bool = False
     port = free_port()
     endpoint = f"tcp/127.0.0.1:{port}"
     fake = FakeProcess(model, rate_hz, beams, (endpoint, keys.base_odom) if odometry else None)
+    warm_kernels()
     with tempfile.TemporaryDirectory(prefix="lidarloc-bench-") as tmp:
         config = Path(tmp, "bench.toml")
         config.write_text(
@@ -265,7 +274,7 @@ def run_case(case: str, seconds: float, warmup: float, *, odometry: bool = False
         session = None
         try:
             cfg = json.dumps(loopback_defaults("client", connect=[endpoint]))
-            deadline = time.monotonic() + 30.0
+            deadline = time.monotonic() + DAEMON_UP_S
             while session is None:
                 try:
                     session = zenoh.open(zenoh.Config.from_json5(cfg))

@@ -43,7 +43,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from daemon.benchmarks.process import cpu_s, dies_with_us, free_port, memory_mb, stop
+from daemon.benchmarks.process import cpu_s, dies_with_us, free_port, memory_mb, stop, warm_kernels
 
 ROOT = Path(__file__).resolve().parents[2]
 SELF = (sys.executable, "-m", "daemon.benchmarks.fleet_bench")  # the router and robot processes
@@ -358,6 +358,8 @@ def run_fleet(
     daemons = min(daemons, robots)
     port = free_port()
     endpoint = f"tcp/127.0.0.1:{port}"
+    if daemons:
+        warm_kernels()
     router = Router(endpoint)
     router.start()
     names = [f"fleet-{i:03d}" for i in range(robots)]

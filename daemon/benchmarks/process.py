@@ -19,6 +19,25 @@ def free_port() -> int:
         return int(sock.getsockname()[1])
 
 
+DAEMON_UP_S = 60.0  # the longest a daemon may take to listen, its kernels loaded from the cache
+
+
+def warm_kernels() -> None:
+    """Compile (or load) the estimator's kernels in this process before any daemon starts.
+
+    A cold numba cache compiles for ~40 s of CPU in the first process that uses it (minutes on a
+    loaded machine), which would land in a daemon's start-up and past its deadline to come up;
+    the daemons, with the same environment, then load the cache. Says so when it compiled.
+    """
+    import sys
+
+    from estimator import kernels
+
+    took_s = kernels.warm_up()
+    if took_s > 5.0:
+        print(f"compiled the estimator's kernels in {took_s:.0f} s (cached)", file=sys.stderr)
+
+
 def dies_with_us(argv: Sequence[str]) -> list[str]:
     """`argv` run so that the kernel sends it SIGTERM when this benchmark dies.
 

@@ -45,7 +45,14 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TypeVar
 
-from daemon.benchmarks.process import dies_with_us, free_port, memory_mb, stop
+from daemon.benchmarks.process import (
+    DAEMON_UP_S,
+    dies_with_us,
+    free_port,
+    memory_mb,
+    stop,
+    warm_kernels,
+)
 from daemon.progress import progress
 
 GROWTH_AIM_MB = 5.0
@@ -337,6 +344,7 @@ def run_soak(
             elif isinstance(message, Status):
                 statuses.append(message)
 
+    warm_kernels()
     with tempfile.TemporaryDirectory(prefix="lidarloc-soak-") as tmp:
         config = Path(tmp, "soak.toml")
         # The soak pushes poses at ~20× a real lidar's rate: Zenoh's DROP policy (a slow
@@ -378,7 +386,7 @@ def run_soak(
         try:
             client = loopback_defaults("client", connect=[endpoint])
             cfg = zenoh.Config.from_json5(json.dumps(client))
-            deadline = time.monotonic() + 30.0
+            deadline = time.monotonic() + DAEMON_UP_S
             while session is None:
                 try:
                     session = zenoh.open(cfg)
