@@ -90,14 +90,13 @@ class _WaitingSetPose:
 def build_estimator(config: EstimatorConfig) -> Estimator:
     """The estimator of `[estimator]`, with the robot's physical limits in robust mode."""
     if config.mode == "robust":
-        from estimator.params import RobustParams
+        from estimator.params import MotionParams, RobustParams
         from estimator.robust import RobustEstimator
 
-        return RobustEstimator(
-            RobustParams(
-                max_speed_mps=config.max_speed_mps, max_yaw_rate_rps=config.max_yaw_rate_rps
-            )
+        motion = MotionParams(
+            max_speed_mps=config.max_speed_mps, max_yaw_rate_rps=config.max_yaw_rate_rps
         )
+        return RobustEstimator(RobustParams(motion=motion))
     return make_estimator(config.mode)
 
 

@@ -10,7 +10,7 @@ from estimator import kernels
 from estimator.corners import Corners, find_corners
 from estimator.line_index import LineIndex
 from estimator.lines import Lines, fit_lines
-from estimator.params import RobustParams
+from estimator.params import CornerParams, SegmentParams
 from estimator.scan import FloatArray
 from estimator.segments import IntArray
 
@@ -39,21 +39,19 @@ class Features:
     shift: int
     neighbours: tuple[IntArray, IntArray]
 
-    def index(self, params: RobustParams) -> LineIndex:
+    def index(self, params: SegmentParams) -> LineIndex:
         """The points binned by bearing, for projective association (built for keyframes only:
-        it costs as much as the rest of the extraction)."""
-        return LineIndex.build(
-            self.xy,
-            self.lines,
-            self.spacing_rad,
-            params.clutter_max_gap_m,
-            params.clutter_normal_radius_m,
-            params.clutter_planarity,
-        )
+        it costs as much as the rest of the extraction); `params` sets its clutter points."""
+        return LineIndex.build(self.xy, self.lines, self.spacing_rad, params)
 
 
 def extract(
-    xy: FloatArray, angles_rad: FloatArray, spacing_rad: float, params: RobustParams
+    xy: FloatArray,
+    angles_rad: FloatArray,
+    spacing_rad: float,
+    segments: SegmentParams,
+    corners: CornerParams,
+    range_sigma_m: float,
 ) -> Features:
     """Segment, fit and intersect one scan's points.
 
@@ -66,50 +64,48 @@ def extract(
         xy: (n, 2) valid points in acquisition order.
         angles_rad: (n,) their beam angles.
         spacing_rad: the beam spacing.
-        params: the estimator's parameters.
+        segments, corners: the segmentation's and the corners' parameters.
+        range_sigma_m: the range noise (breakpoint test, floor of the lines' noise).
     """
-    xy, shift, fit, start, stop, first, second, corners = kernels.active().extract(
+    xy, shift, fit, start, stop, first, second, found = kernels.active().extract(
         np.ascontiguousarray(xy, dtype=np.float64).reshape(-1, 2),
         np.ascontiguousarray(angles_rad, dtype=np.float64),
-        float(params.breakpoint_lambda_rad),
-        float(params.range_sigma_m),
-        float(params.split_tol_m),
-        float(params.split_tol_per_m),
-        int(params.segment_min_points),
-        float(params.segment_min_length_m),
+        float(segments.breakpoint_lambda_rad),
+        float(range_sigma_m),
+        float(segments.split_tol_m),
+        float(segments.split_tol_per_m),
+        int(segments.min_points),
+        float(segments.min_length_m),
         MAX_POINTS_BETWEEN,
-        float(params.corner_min_angle_rad),
-        float(params.corner_max_gap_m),
-        float(params.corner_sigma_floor_m),
+        float(corners.min_angle_rad),
+        float(corners.max_gap_m),
+        float(corners.sigma_floor_m),
     )
     return Features(
         xy,
         Lines(fit[0], fit[1], fit[2], fit[3], fit[4], fit[5], start, stop),
-        Corners(*corners),
+        Corners(*found),
         spacing_rad,
         int(shift),
         (first, second),
     )
 
 
-def refit(features: Features, xy: FloatArray, params: RobustParams) -> Features:
+def refit(
+    features: Features, xy: FloatArray, corners: CornerParams, range_sigma_m: float
+) -> Features:
     """The features of the same scan with its points moved a little (deskewed again): the
     segmentation is kept, the lines and corners are fitted afresh to the points `xy` (in the
     input order that `features` was extracted from)."""
     if features.shift:
         xy = np.roll(xy, -features.shift, axis=0)
     old = features.lines
-    lines = fit_lines(xy, old.start, old.stop, params.range_sigma_m)
-    corners = _corners(lines, *features.neighbours, params)
-    return Features(xy, lines, corners, features.spacing_rad, features.shift, features.neighbours)
+    lines = fit_lines(xy, old.start, old.stop, range_sigma_m)
+    found = _corners(lines, *features.neighbours, corners)
+    return Features(xy, lines, found, features.spacing_rad, features.shift, features.neighbours)
 
 
-def _corners(lines: Lines, first: IntArray, second: IntArray, params: RobustParams) -> Corners:
+def _corners(lines: Lines, first: IntArray, second: IntArray, params: CornerParams) -> Corners:
     return find_corners(
-        lines,
-        first,
-        second,
-        params.corner_min_angle_rad,
-        params.corner_max_gap_m,
-        params.corner_sigma_floor_m,
+        lines, first, second, params.min_angle_rad, params.max_gap_m, params.sigma_floor_m
     )

@@ -11,7 +11,7 @@ import math
 
 from estimator.features import Features
 from estimator.line_index import LineIndex
-from estimator.params import RobustParams
+from estimator.params import KeyframeParams, SegmentParams
 from estimator.types import Pose2
 
 
@@ -25,12 +25,15 @@ class Keyframe:
         pose: its laser frame in odom.
         features: its lines and corners.
         stamp_ns: its stamp.
+
+    Args:
+        params: the segmentation's parameters, for its index's clutter points.
     """
 
     __slots__ = ("_index", "_params", "features", "pose", "stamp_ns")
 
     def __init__(
-        self, pose: Pose2, features: Features, stamp_ns: int, params: RobustParams
+        self, pose: Pose2, features: Features, stamp_ns: int, params: SegmentParams
     ) -> None:
         self.pose = pose
         self.features = features
@@ -47,17 +50,17 @@ class Keyframe:
 
 
 def needs_new_keyframe(
-    rel: Pose2, overlap: float, params: RobustParams, *, full_turn: bool = False
+    rel: Pose2, overlap: float, params: KeyframeParams, *, full_turn: bool = False
 ) -> bool:
     """Whether the scan at `rel` (in the keyframe frame) should replace the keyframe.
 
-    After `keyframe_dist_m` or `keyframe_angle_rad` of motion the shared view starts to
-    shrink; a matched share below `keyframe_min_overlap` says so directly. A `full_turn` scan
+    After `params.dist_m` or `params.angle_rad` of motion the shared view starts to
+    shrink; a matched share below `params.min_overlap` says so directly. A `full_turn` scan
     (a 360° lidar) sees the same scene at any heading, so turning alone renews nothing: in a
     spin at 1.2 rad/s a 10° rule would chain seven keyframes a second, each adding its error.
     """
     return (
-        math.hypot(rel.x_m, rel.y_m) > params.keyframe_dist_m
-        or (not full_turn and abs(rel.theta_rad) > params.keyframe_angle_rad)
-        or overlap < params.keyframe_min_overlap
+        math.hypot(rel.x_m, rel.y_m) > params.dist_m
+        or (not full_turn and abs(rel.theta_rad) > params.angle_rad)
+        or overlap < params.min_overlap
     )

@@ -14,6 +14,7 @@ import numpy as np
 from estimator import kernels
 from estimator.kernels import numpy_kernels as K
 from estimator.lines import Lines
+from estimator.params import SegmentParams
 from estimator.scan import BoolArray, FloatArray
 from estimator.segments import IntArray
 
@@ -67,24 +68,19 @@ class LineIndex:
     lines: Lines
 
     @staticmethod
-    def build(
-        xy: FloatArray,
-        lines: Lines,
-        spacing_rad: float,
-        max_gap_m: float,
-        normal_radius_m: float = 0.2,
-        planarity: float = 0.1,
-    ) -> LineIndex:
+    def build(xy: FloatArray, lines: Lines, spacing_rad: float, params: SegmentParams) -> LineIndex:
         """Index all points of `xy`, each with its line where it has one.
 
         Args:
             xy: (n, 2) the scan's points, in beam order.
             lines: its lines (point ranges into `xy`).
             spacing_rad: the beam spacing.
-            max_gap_m: a point on no line counts only if a neighbour in beam order lies within
-                this plus 2.5 beam spacings at its range (a surface seen at > ~25°).
-            normal_radius_m, planarity: a point on no line whose neighbours within this radius
-                are locally straight (see `local_normals`) is matched along their normal.
+            params: its clutter points: a point on no line counts only if a neighbour in beam
+                order lies within `clutter_max_gap_m` plus `clutter_gap_spacings` beam spacings
+                at its range (a surface seen at > ~25°); one whose neighbours within
+                `clutter_normal_radius_m` (and `normal_window_rad` in bearing) are locally
+                straight to `clutter_planarity` (see `local_normals`) is matched along their
+                normal.
         """
         width, candidates, nearest, pos, table = kernels.active().build_index(
             np.ascontiguousarray(xy, dtype=np.float64).reshape(-1, 2),
@@ -93,9 +89,11 @@ class LineIndex:
             np.ascontiguousarray(lines.alpha_rad, dtype=np.float64),
             np.ascontiguousarray(lines.rho_m, dtype=np.float64),
             float(spacing_rad),
-            float(max_gap_m),
-            float(normal_radius_m),
-            float(planarity),
+            float(params.clutter_max_gap_m),
+            float(params.clutter_gap_spacings),
+            float(params.clutter_normal_radius_m),
+            float(params.clutter_planarity),
+            float(params.normal_window_rad),
         )
         return LineIndex(float(width), candidates, nearest, pos, table, lines)
 
@@ -132,17 +130,20 @@ def local_normals(
     spacing_rad: float,
     radius_m: float,
     planarity: float,
+    window_rad: float,
     at: IntArray | None = None,
 ) -> tuple[np.ndarray, FloatArray, BoolArray]:
     """Surface normals of points from their neighbours in beam order, where they are straight.
 
-    The window spans at least ±3 beams and about ±1.5° (so ±6 beams of a 0.25° scanner); of it,
-    the points within `radius_m` of the centre point are fitted by total least squares.
+    The window spans at least ±`NORMAL_MIN_BEAMS` (3) beams and about ±`window_rad` (so ±6
+    beams of a 0.25° scanner at 1.5°); of it, the points within `radius_m` of the centre point
+    are fitted by total least squares.
 
     Args:
         xy: (n, 2) points in beam order.
         spacing_rad: the beam spacing.
         radius_m, planarity: see Returns.
+        window_rad: the bearing window either side (`SegmentParams.normal_window_rad`).
         at: the indices of the points wanted (default: all).
 
     Returns:
@@ -157,6 +158,7 @@ def local_normals(
         float(spacing_rad),
         float(radius_m),
         float(planarity),
+        float(window_rad),
         centre_i,
     )
     return np.asarray(normal), np.asarray(rho), np.asarray(straight)

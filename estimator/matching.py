@@ -12,6 +12,7 @@ import numpy as np
 from estimator import kernels
 from estimator.corners import Corners
 from estimator.lines import Lines
+from estimator.params import MatchParams
 from estimator.scan import FloatArray
 from estimator.segments import IntArray
 
@@ -65,16 +66,17 @@ def consistent_pairs(src: FloatArray, dst: FloatArray, inlier_m: float) -> np.nd
 
 
 def rotation_from_lines(
-    cur: Lines, ref: Lines, theta_pred_rad: float, window_rad: float, sigma_rad: float
+    cur: Lines, ref: Lines, theta_pred_rad: float, params: MatchParams
 ) -> float:
     """The rotation that best aligns the two scans' line directions, near a prediction.
 
     Every (current, reference) line pair votes for the rotation turning one onto the other
     (directions modulo π, so a normal flipped by the side of the origin votes the same), with
-    a Gaussian kernel and a weight of the product of the lines' lengths; the mode within
-    ±`window_rad` of the prediction wins. It is what walls say about rotation regardless of
-    translation, so a bad constant-velocity guess (a robot starting to turn) is corrected
-    before the point-to-line refinement, whose basin is a few degrees wide.
+    a Gaussian kernel of `params.rotation_sigma_rad` and a weight of the product of the lines'
+    lengths (each capped at `params.vote_length_cap_m`); the mode within
+    ±`params.rotation_window_rad` of the prediction wins. It is what walls say about rotation
+    regardless of translation, so a bad constant-velocity guess (a robot starting to turn) is
+    corrected before the point-to-line refinement, whose basin is a few degrees wide.
 
     Returns:
         The rotation (rad), or `theta_pred_rad` when no pair votes inside the window.
@@ -88,7 +90,8 @@ def rotation_from_lines(
             ref.alpha_rad,
             ref.length_m,
             float(theta_pred_rad),
-            float(window_rad),
-            float(sigma_rad),
+            float(params.rotation_window_rad),
+            float(params.rotation_sigma_rad),
+            float(params.vote_length_cap_m),
         )
     )

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 
+from estimator.params import MotionParams
 from estimator.types import Pose2
 
 # Scan period tracking: an exponential average over about this many scans.
@@ -18,13 +19,16 @@ class ConstantVelocity:
     """Predicts the next scan's motion from the last one, scaled by the time between scans.
 
     Args:
-        max_speed_mps, max_yaw_rate_rps: the robot's physical limits; the velocity it keeps
-            never exceeds them, whatever a measurement said.
+        params: the robot's physical limits (`max_speed_mps`, `max_yaw_rate_rps`: the velocity
+            it keeps never exceeds them, whatever a measurement said), the damping of a lost
+            scan (`coast_damping`) and the clip of the period tracking (`period_clip`).
     """
 
-    def __init__(self, max_speed_mps: float = math.inf, max_yaw_rate_rps: float = math.inf) -> None:
-        self.max_speed_mps = max_speed_mps
-        self.max_yaw_rate_rps = max_yaw_rate_rps
+    def __init__(self, params: MotionParams) -> None:
+        self.max_speed_mps = params.max_speed_mps
+        self.max_yaw_rate_rps = params.max_yaw_rate_rps
+        self._damping = params.coast_damping
+        self._clip = params.period_clip
         self._increment = Pose2()
         self._period_s = 0.0
         self._stamp_ns: int | None = None
@@ -85,11 +89,11 @@ class ConstantVelocity:
     def coast(self, stamp_ns: int) -> None:
         """A scan at `stamp_ns` could not be measured: keep the velocity, damped.
 
-        The motion is halved per lost scan so that a blind estimator slows to a stop instead of
-        extrapolating an old velocity without bound.
+        The motion is damped (`MotionParams.coast_damping`: halved) per lost scan so that a
+        blind estimator slows to a stop instead of extrapolating an old velocity without bound.
         """
-        inc = self._increment
-        self._increment = Pose2(0.5 * inc.x_m, 0.5 * inc.y_m, 0.5 * inc.theta_rad)
+        inc, k = self._increment, self._damping
+        self._increment = Pose2(k * inc.x_m, k * inc.y_m, k * inc.theta_rad)
         self._track_period(stamp_ns)
 
     def _track_period(self, stamp_ns: int) -> None:
@@ -99,9 +103,10 @@ class ConstantVelocity:
                 if self._period_s <= 0.0:
                     self._period_s = dt
                 else:
-                    # Clipped so that one odd gap (a drop, a stamp burst) moves it little.
-                    p = self._period_s
-                    self._period_s += PERIOD_SMOOTHING * (min(max(dt, 0.5 * p), 2.0 * p) - p)
+                    # Clipped (`MotionParams.period_clip`) so that one odd gap (a drop, a stamp
+                    # burst) moves it little.
+                    p, (lo, hi) = self._period_s, self._clip
+                    self._period_s += PERIOD_SMOOTHING * (min(max(dt, lo * p), hi * p) - p)
         self._stamp_ns = stamp_ns
 
     @property

@@ -21,7 +21,7 @@ import numpy as np
 
 from estimator import kernels
 from estimator.line_index import LineIndex
-from estimator.params import RobustParams
+from estimator.params import RegistrationParams
 from estimator.scan import FloatArray
 
 
@@ -60,7 +60,8 @@ def register(
     x_prior: FloatArray,
     prior_info: FloatArray,
     corners: CornerTerms,
-    params: RobustParams,
+    params: RegistrationParams,
+    range_sigma_m: float,
     iterations: range | None = None,
 ) -> Registration:
     """Refine x from `x0` by Gauss-Newton with a shrinking gate.
@@ -75,10 +76,11 @@ def register(
         x_prior: the prediction, and `prior_info` its (3, 3) information.
         corners: the matched corners' terms.
         params: gates, kernel, iterations.
+        range_sigma_m: the range noise (the kernel's scale is relative to it).
     """
-    n_iter = params.icp_iterations
-    sigma2 = params.range_sigma_m**2
-    gate2, kscale = _kernel_schedule(params.icp_gate_m, params.icp_kernel_m, n_iter, sigma2)
+    n_iter = params.iterations
+    sigma2 = range_sigma_m**2
+    gate2, kscale = _kernel_schedule(params.gate_m, params.kernel_m, n_iter, sigma2)
     steps = np.array(iterations if iterations is not None else range(n_iter), dtype=np.intp)
     query = np.ascontiguousarray(query_xy, dtype=np.float64).reshape(-1, 2)
     n = query.shape[0]
@@ -96,7 +98,7 @@ def register(
         gate2,
         kscale,
         steps,
-        n_iter - params.icp_fine_iterations,
+        n_iter - params.fine_iterations,
         sigma2,
         CONVERGED_M,
         CONVERGED_RAD,

@@ -91,15 +91,15 @@ class RobustEstimator:
         self.params = params if params is not None else RobustParams()
         # Compiled kernels compile (or load from their cache) now, not at the first scan.
         kernels.prepare()
-        prm = self.params
+        reg = self.params.registration
         # The constant-velocity prediction's information in the registration, fixed.
         self._prior_info = np.diag(
-            [prm.prior_sigma_m**-2, prm.prior_sigma_m**-2, prm.prior_sigma_rad**-2]
+            [reg.prior_sigma_m**-2, reg.prior_sigma_m**-2, reg.prior_sigma_rad**-2]
         )
         self._prior_cov = np.diag(
-            [prm.prior_sigma_m**2, prm.prior_sigma_m**2, prm.prior_sigma_rad**2]
+            [reg.prior_sigma_m**2, reg.prior_sigma_m**2, reg.prior_sigma_rad**2]
         )
-        self._motion = ConstantVelocity(prm.max_speed_mps, prm.max_yaw_rate_rps)
+        self._motion = ConstantVelocity(self.params.motion)
         self._pose = Pose2()
         self._keyframe: Keyframe | None = None
         self._stamp_ns: int | None = None
@@ -165,7 +165,14 @@ class RobustEstimator:
             else _mean_velocity(beam_motion * self._odometry_scale, tau)
         )
         # Extract lines and corners.
-        feats = extract(raw if tau is None else deskew(raw, tau, velocity), angles, spacing, prm)
+        feats = extract(
+            raw if tau is None else deskew(raw, tau, velocity),
+            angles,
+            spacing,
+            prm.segments,
+            prm.corners,
+            prm.range_sigma_m,
+        )
         if not _usable(feats, prm.min_points):
             return self._coast(scan, pred)
         kf = self._keyframe
@@ -216,10 +223,10 @@ class RobustEstimator:
         cov = self._compose_cov(kf, rel, cov_rel)
         # Renew the keyframe after enough motion or too little overlap.
         full_turn = spacing * len(scan) >= FULL_TURN_SHARE * math.tau
-        if needs_new_keyframe(rel, reg.matched / reg.queried, prm, full_turn=full_turn):
+        if needs_new_keyframe(rel, reg.matched / reg.queried, prm.keyframes, full_turn=full_turn):
             # A keyframe keeps the scan as deskewed by its own velocity.
             kf_feats = (
-                refit(feats, deskew(raw, tau, velocity), prm)
+                refit(feats, deskew(raw, tau, velocity), prm.corners, prm.range_sigma_m)
                 if redeskewed and tau is not None
                 else feats
             )
@@ -281,6 +288,7 @@ class RobustEstimator:
         aisle from accelerating the estimate.
         """
         prm = self.params
+        cv, mo = prm.covariance, prm.motion
         assert pred.x_kf is not None
         noise = max(reg.residual_m / prm.range_sigma_m, 1.0)
         lam, vec = eig
@@ -288,15 +296,15 @@ class RobustEstimator:
         d = _to_scaled(reg.x - pred.x_kf)
         d[2] = math.remainder(float(d[2]), math.tau)
         degenerate = False
-        weak, ratio = weak_directions(lam, vec, prm.weak_ratio)
+        weak, ratio = weak_directions(lam, vec, cv.weak_ratio)
         if weak.shape[1]:
-            degenerate = bool(np.any(ratio <= prm.degenerate_ratio))
+            degenerate = bool(np.any(ratio <= cv.degenerate_ratio))
             # Weakly seen directions: unseen below `unseen_ratio`, and so is a step along them
             # off the predicted path by more than the robot's acceleration allows (a few wall
             # ends pulling a corridor's axis into a wrong minimum).
             dt = self._motion.period_s(self._stamp_ns or 0) or 0.1
-            limit = prm.max_accel_mps2 * dt * dt + 10.0 * prm.range_sigma_m
-            weak = weak[:, (ratio <= prm.unseen_ratio) | (np.abs(weak.T @ d) > limit)]
+            limit = mo.max_accel_mps2 * dt * dt + 10.0 * prm.range_sigma_m
+            weak = weak[:, (ratio <= cv.unseen_ratio) | (np.abs(weak.T @ d) > limit)]
         x = reg.x
         if weak.shape[1]:
             # x = x_pred + (I − W Wᵀ)(x − x_pred) in the lever-scaled coordinates.
@@ -310,7 +318,7 @@ class RobustEstimator:
             cov = _inverse3(info + pred.info)
         else:
             cov, _ = covariance_from_eigen(
-                lam, vec, noise, prm.degenerate_ratio, prm.degenerate_sigma_m
+                lam, vec, noise, cv.degenerate_ratio, cv.degenerate_sigma_m
             )
             if weak.shape[1]:
                 # ... and, alone, the constant velocity's uncertainty where unseen: its
@@ -321,14 +329,14 @@ class RobustEstimator:
                 if self._unseen_since_ns is None:
                     self._unseen_since_ns = self._keyframe_stamp_ns()
                 t_s = max(((self._stamp_ns or 0) - self._unseen_since_ns) * 1e-9, 0.0)
-                sigma_v, sigma_w = 0.5 * prm.max_speed_mps * t_s, 0.5 * prm.max_yaw_rate_rps * t_s
+                sigma_v, sigma_w = 0.5 * mo.max_speed_mps * t_s, 0.5 * mo.max_yaw_rate_rps * t_s
                 grown = pred.cov + np.diag([sigma_v**2, sigma_v**2, sigma_w**2])
                 cov = seen @ cov @ seen.T + unseen @ grown @ unseen.T
         # What the information cannot know: errors shared by all the points (a deskew off by the
         # velocity's error, a line fitted to a bent wall), in proportion to the motion.
         d_m, a_rad = math.hypot(float(x[0]), float(x[1])), abs(float(x[2]))
-        s_m = prm.model_sigma_m + prm.model_sigma_per_m * d_m
-        s_rad = prm.model_sigma_rad + prm.model_sigma_per_rad * a_rad
+        s_m = cv.model_sigma_m + cv.model_sigma_per_m * d_m
+        s_rad = cv.model_sigma_rad + cv.model_sigma_per_rad * a_rad
         cov = 0.5 * (cov + cov.T)
         cov[0, 0] += s_m * s_m
         cov[1, 1] += s_m * s_m
@@ -347,7 +355,7 @@ class RobustEstimator:
         prm = self.params
         assert pred.x_kf is not None
         lam, vec = eig
-        seen = lam > max(float(lam[-1]), 1e-12) * prm.degenerate_ratio
+        seen = lam > max(float(lam[-1]), 1e-12) * prm.covariance.degenerate_ratio
         v, lam_s = vec[:, seen], lam[seen]  # the seen directions, lever-scaled
         noise = max(reg.residual_m / prm.range_sigma_m, 1.0)
         e = x - pred.x_kf
@@ -361,7 +369,7 @@ class RobustEstimator:
         cov_u = pred.cov * scale[:, None] * scale[None, :]
         s_k = np.diag(noise * noise / lam_s) + v.T @ cov_u @ v
         chi2 = float(d @ np.linalg.solve(s_k, d))
-        return chi2 > prm.odometry_gate_chi2
+        return chi2 > prm.motion.odometry_gate_chi2
 
     def _settle(
         self,
@@ -383,14 +391,14 @@ class RobustEstimator:
         """
         prm = self.params
         assert pred.x_kf is not None
-        alt = self._register(xy, kf, [pred.x_kf], pred, pairs, prm.icp_iterations)
+        alt = self._register(xy, kf, [pred.x_kf], pred, pairs, prm.registration.iterations)
         if (
             alt.matched >= prm.min_points
-            and alt.support >= prm.alternative_support * reg.support
+            and alt.support >= prm.motion.alternative_support * reg.support
             and not self._disagrees(alt, eigen(alt.info_geometry), alt.x, pred)
         ):
             return alt
-        if reg.matched >= prm.keyframe_min_overlap * reg.queried:
+        if reg.matched >= prm.keyframes.min_overlap * reg.queried:
             # The wheels are wrong here: the lidar's own answer, without their pull.
             alone = dataclasses.replace(
                 pred, info=self._prior_info, cov=self._prior_cov, odometry=False
@@ -407,9 +415,10 @@ class RobustEstimator:
             return False
         step = self._pose.between(kf.pose.compose(_pose(x)))
         # A margin for the registration's own noise (a still robot's pose jitters).
+        mo = prm.motion
         return (
-            math.hypot(step.x_m, step.y_m) > prm.max_speed_mps * dt + 5.0 * prm.range_sigma_m
-            or abs(step.theta_rad) > prm.max_yaw_rate_rps * dt + prm.rotation_sigma_rad
+            math.hypot(step.x_m, step.y_m) > mo.max_speed_mps * dt + 5.0 * prm.range_sigma_m
+            or abs(step.theta_rad) > mo.max_yaw_rate_rps * dt + prm.matching.rotation_sigma_rad
         )
 
     def _learn_odometry_scale(self, lidar: Pose2, wheels: Pose2) -> None:
@@ -441,7 +450,7 @@ class RobustEstimator:
         return np.asarray(0.5 * (cov + cov.T))
 
     def _new_keyframe(self, pose: Pose2, feats: Features, stamp_ns: int, cov: FloatArray) -> None:
-        self._keyframe = Keyframe(pose, feats, stamp_ns, self.params)
+        self._keyframe = Keyframe(pose, feats, stamp_ns, self.params.segments)
         self._kf_cov = cov
         self._rel_cov = np.zeros((3, 3))
 
@@ -449,10 +458,10 @@ class RobustEstimator:
 
     def _match_corners(self, feats: Features, kf: Keyframe, x: FloatArray) -> CornerPairs:
         """Gated nearest-neighbour corner matches around `x`, RANSAC-checked."""
-        prm = self.params
+        mp = self.params.matching
         cur, ref = feats.corners, kf.features.corners
-        ci, ri = match_corners(cur, ref, x, prm.corner_gate_m, prm.corner_angle_gate_rad)
-        inl = consistent_pairs(cur.xy[ci], ref.xy[ri], prm.corner_inlier_m)
+        ci, ri = match_corners(cur, ref, x, mp.corner_gate_m, mp.corner_angle_gate_rad)
+        inl = consistent_pairs(cur.xy[ci], ref.xy[ri], mp.corner_inlier_m)
         ci, ri = ci[inl], ri[inl]
         return CornerPairs(
             ci, cur.xy[ci], ref.xy[ri], _pair_information(feats, kf.features, ci, ri, float(x[2]))
@@ -462,20 +471,21 @@ class RobustEstimator:
         self, feats: Features, kf: Keyframe, x_pred: FloatArray, motion: Pose2, pairs: CornerPairs
     ) -> list[FloatArray]:
         """Initial guesses for the registration, the most likely first."""
-        prm = self.params
+        mp = self.params.matching
         x_vote = self._voted(feats, kf, x_pred)
         starts = [x_vote]
-        if abs(x_vote[2] - x_pred[2]) > prm.rotation_sigma_rad:
+        if abs(x_vote[2] - x_pred[2]) > mp.rotation_sigma_rad:
             starts.append(x_pred)
-        if abs(motion.theta_rad) > 0.5 * prm.rotation_window_rad:
+        if abs(motion.theta_rad) > 0.5 * mp.rotation_window_rad:
             # A fast turn may have stopped (the vote's window around the prediction would then
             # miss it): also start from standing still.
             starts.append(self._voted(feats, kf, _vec(kf.pose.between(self._pose))))
         if pairs.cur.size >= 2:
             weight = np.trace(pairs.info, axis1=1, axis2=2)
             x_c = weighted_kabsch(pairs.src, pairs.dst, weight)
-            if _close(x_c, x_pred, prm.corner_gate_m, prm.rotation_window_rad) and not any(
-                _close(x_c, x, prm.icp_gate_m[1], prm.rotation_sigma_rad) for x in starts
+            gate_m = self.params.registration.gate_m
+            if _close(x_c, x_pred, mp.corner_gate_m, mp.rotation_window_rad) and not any(
+                _close(x_c, x, gate_m[1], mp.rotation_sigma_rad) for x in starts
             ):
                 starts.append(x_c)
         return starts
@@ -493,23 +503,26 @@ class RobustEstimator:
         iterations; the best-supported one continues to the end of the schedule. With
         `last_iterations`, only that many of the narrowest iterations run (a refinement)."""
         prm = self.params
+        rp = prm.registration
         assert pred.x_kf is not None
         x_pred, prior = pred.x_kf, pred.info
         # Dense scans are thinned on the query side (the reference keeps every point).
-        query = xy[:: -(-xy.shape[0] // prm.max_query_points)]
+        query = xy[:: -(-xy.shape[0] // rp.max_query_points)]
         corners = CornerTerms(pairs.src, pairs.dst, pairs.info)
 
         def run(x0: FloatArray, iterations: range) -> Registration:
-            return register(query, kf.index, x0, x_pred, prior, corners, prm, iterations)
+            return register(
+                query, kf.index, x0, x_pred, prior, corners, rp, prm.range_sigma_m, iterations
+            )
 
         if last_iterations:
-            return run(starts[0], range(prm.icp_iterations - last_iterations, prm.icp_iterations))
-        full = range(prm.icp_iterations)
+            return run(starts[0], range(rp.iterations - last_iterations, rp.iterations))
+        full = range(rp.iterations)
         reg = run(starts[0], full)
-        if len(starts) == 1 or reg.matched >= prm.good_overlap * reg.queried:
+        if len(starts) == 1 or reg.matched >= rp.good_overlap * reg.queried:
             return reg
         # The likeliest start did not explain the scan well: try the others too.
-        wide = range(prm.icp_multistart_iterations)
+        wide = range(rp.multistart_iterations)
         x_start = max((run(x, wide) for x in starts[1:]), key=lambda r: r.support).x
         other = run(x_start, full)
         return other if other.support > reg.support else reg
@@ -544,13 +557,7 @@ class RobustEstimator:
         """`x` with its rotation replaced by the walls' vote around it."""
         prm = self.params
         out = x.copy()
-        out[2] = rotation_from_lines(
-            feats.lines,
-            kf.features.lines,
-            float(x[2]),
-            prm.rotation_window_rad,
-            prm.rotation_sigma_rad,
-        )
+        out[2] = rotation_from_lines(feats.lines, kf.features.lines, float(x[2]), prm.matching)
         return out
 
     def _accept(
@@ -615,7 +622,8 @@ class RobustEstimator:
                 self._rel_cov = pred.cov
         else:
             self._motion.coast(scan.stamp_ns)
-            lost = np.diag([prm.lost_sigma_m**2, prm.lost_sigma_m**2, prm.lost_sigma_rad**2])
+            cv = prm.covariance
+            lost = np.diag([cv.lost_sigma_m**2, cv.lost_sigma_m**2, cv.lost_sigma_rad**2])
             cov = self._cov + lost
             if keyframe_made:
                 self._kf_cov = cov
@@ -664,9 +672,9 @@ def _mean_velocity(motion: FloatArray, tau: FloatArray) -> tuple[float, float, f
 
 
 def _bend_m(a: tuple[float, float, float], b: tuple[float, float, float], tau_s: float) -> float:
-    """How far points at 10 m, `tau_s` from the scan's stamp, move when deskewed with velocity
-    b instead of a."""
-    return tau_s * (math.hypot(a[0] - b[0], a[1] - b[1]) + 10.0 * abs(a[2] - b[2]))
+    """How far points at `DESKEW_LEVER_M`, `tau_s` from the scan's stamp, move when deskewed
+    with velocity b instead of a."""
+    return tau_s * (math.hypot(a[0] - b[0], a[1] - b[1]) + DESKEW_LEVER_M * abs(a[2] - b[2]))
 
 
 def _pose(x: FloatArray) -> Pose2:
@@ -717,6 +725,12 @@ FULL_TURN_SHARE = 0.95
 MIN_SPREAD_M = 0.1
 # The odometry scale is learnt over about this many scans' worth (1 / the rate).
 ODOMETRY_SCALE_RATE = 0.05
+# A deskew's angular-velocity error is judged by how far it moves a point this far away: the
+# range of a typical indoor wall, where a rotation error bends the scan most. Not
+# `covariance.LEVER_M` (1 m) on purpose: that one is the unit in which rotation *information*
+# is compared with translation (a metre of wall per radian); this one is a distance in the
+# scene at which the bend must stay below the range noise before a second deskew is worth it.
+DESKEW_LEVER_M = 10.0
 
 
 def _to_scaled(x: FloatArray) -> FloatArray:

@@ -117,18 +117,26 @@ def warm_up() -> float:
     ok = np.isfinite(ranges)
     xy = np.column_stack((ranges * np.cos(angles), ranges * np.sin(angles)))[ok]
     spacing = float(angles[1] - angles[0])
-    feats = extract(xy, angles[ok], spacing, est.params)
+    prm = est.params
+    feats = extract(xy, angles[ok], spacing, prm.segments, prm.corners, prm.range_sigma_m)
     lines = feats.lines
-    fit_lines(feats.xy, lines.start, lines.stop, 0.01)
-    find_corners(lines, *feats.neighbours, 0.7, 0.25, 0.02)
-    local_normals(feats.xy, spacing, 0.2, 0.1)
-    index = feats.index(est.params)
+    seg, cor = prm.segments, prm.corners
+    fit_lines(feats.xy, lines.start, lines.stop, prm.range_sigma_m)
+    find_corners(lines, *feats.neighbours, cor.min_angle_rad, cor.max_gap_m, cor.sigma_floor_m)
+    local_normals(
+        feats.xy, spacing, seg.clutter_normal_radius_m, seg.clutter_planarity, seg.normal_window_rad
+    )
+    index = feats.index(seg)
     z = feats.xy[:, 0] + 1j * feats.xy[:, 1]
     index.lookup(z, nearest_of_three=True)
     index.lookup(z, nearest_of_three=False)
-    breaks = break_before(feats.xy, angles[ok], 0.17, 0.01, ring=is_ring(angles[ok]))
+    ring = is_ring(angles[ok])
+    breaks = break_before(
+        feats.xy, angles[ok], seg.breakpoint_lambda_rad, prm.range_sigma_m, ring=ring
+    )
     starts = np.flatnonzero(breaks)
-    split(feats.xy, starts, np.append(starts[1:], len(feats.xy)), 0.03, 0.01, 5)
+    stops = np.append(starts[1:], len(feats.xy))
+    split(feats.xy, starts, stops, seg.split_tol_m, seg.split_tol_per_m, seg.min_points)
     return time.perf_counter() - started
 
 

@@ -32,7 +32,10 @@ from estimator.kernels.numpy_kernels import (
     COL_W,
     COL_W2,
     FAR_M,
+    GAP_SPACINGS,
+    MIN_SPACING_RAD,
     N_COLS,
+    NORMAL_MIN_BEAMS,
 )
 
 FloatArray = npt.NDArray[np.float64]
@@ -315,7 +318,12 @@ def find_corners(
 
 @_jit
 def local_normals(
-    xy: FloatArray, spacing_rad: float, radius_m: float, planarity: float, at: IntArray
+    xy: FloatArray,
+    spacing_rad: float,
+    radius_m: float,
+    planarity: float,
+    window_rad: float,
+    at: IntArray,
 ) -> tuple[ComplexArray, FloatArray, BoolArray]:
     """See `numpy_kernels.local_normals`."""
     n = xy.shape[0]
@@ -325,7 +333,7 @@ def local_normals(
     straight = np.zeros(m, np.bool_)
     if m == 0:
         return normal, rho, straight
-    half = max(3, int(np.rint(math.radians(1.5) / max(spacing_rad, 1e-4))))
+    half = max(NORMAL_MIN_BEAMS, int(np.rint(window_rad / max(spacing_rad, MIN_SPACING_RAD))))
     radius2 = radius_m * radius_m
     for q in range(m):
         i = at[q]
@@ -371,13 +379,15 @@ def build_index(
     rho_m: FloatArray,
     spacing_rad: float,
     max_gap_m: float,
+    gap_spacings: float,
     normal_radius_m: float,
     planarity: float,
+    window_rad: float,
 ) -> tuple[float, IntArray, IntArray, ComplexArray, FloatArray]:
     """See `numpy_kernels.build_index`."""
     n = xy.shape[0]
     unsorted = np.zeros((N_COLS, n + 1))
-    reach = 2.5 * spacing_rad
+    reach = gap_spacings * spacing_rad
     for i in range(n):
         near = np.inf
         if i + 1 < n:
@@ -399,7 +409,9 @@ def build_index(
         if start[j + 1] - stop[j] == 1:
             off_line[stop[j]] = False
     at = np.flatnonzero(off_line)
-    normal, rho, straight = local_normals(xy, spacing_rad, normal_radius_m, planarity, at)
+    normal, rho, straight = local_normals(
+        xy, spacing_rad, normal_radius_m, planarity, window_rad, at
+    )
     for q in range(at.shape[0]):
         if straight[q]:
             i = at[q]
@@ -431,7 +443,7 @@ def build_index(
         sorted_bearing[q] = bearing[i]
     if n < 2:
         return 1.0, np.full((9, 3), n, np.intp), np.full(9, n, np.intp), pos, table
-    spacing = max(spacing_rad, 1e-4)
+    spacing = max(spacing_rad, MIN_SPACING_RAD)
     width = 0.5 * spacing
     n_bins = int(np.ceil(2.0 * np.pi / width))
     # Bearings padded by one turn either side so that the ±π cut needs no special case.
@@ -447,7 +459,7 @@ def build_index(
         k = np.searchsorted(padded, centre)
         d_lo, d_hi = centre - padded[k - 1], padded[k] - centre
         nearest = (k - 1 if d_lo <= d_hi else k) % n
-        if min(d_lo, d_hi) > 2.0 * spacing:
+        if min(d_lo, d_hi) > GAP_SPACINGS * spacing:
             candidates[b, 0] = candidates[b, 1] = candidates[b, 2] = n
         else:
             candidates[b, 0] = (nearest - 1 + n) % n
@@ -876,6 +888,7 @@ def rotation_vote(
     theta_pred_rad: float,
     window_rad: float,
     sigma_rad: float,
+    length_cap_m: float,
 ) -> float:
     """See `numpy_kernels.rotation_vote`."""
     nc, nr = cur_alpha_rad.shape[0], ref_alpha_rad.shape[0]
@@ -891,14 +904,14 @@ def rotation_vote(
     inv_step = 1.0 / step
     votes = 0
     for i in range(nc):
-        wc = min(cur_length_m[i], 3.0)
+        wc = min(cur_length_m[i], length_cap_m)
         for j in range(nr):
             d = ref_alpha_rad[j] - cur_alpha_rad[i] - theta_pred_rad
             # The offset from the prediction, wrapped to (−π/2, π/2].
             d = _pymod(d + 0.5 * np.pi, np.pi) - 0.5 * np.pi
             if not abs(d) < reach:
                 continue
-            w = wc * min(ref_length_m[j], 3.0)
+            w = wc * min(ref_length_m[j], length_cap_m)
             at = d * inv_step + (n_half + pad)
             i0 = int(at)
             frac = at - i0

@@ -247,15 +247,31 @@ def crossing(
 
 # --- the keyframe's line index ------------------------------------------------------------------
 
+# Not tunable, so constants rather than `SegmentParams` fields:
+# a beam spacing below this (0.006°, finer than any 2-D lidar) is taken as this, so that a
+# degenerate scan (all beams at one angle) cannot make the bins or the normals' window infinite;
+MIN_SPACING_RAD = 1e-4
+# the neighbourhood fitted for a local normal spans at least this many beams either side (the
+# fewest whose fit says more than their noise), whatever `SegmentParams.normal_window_rad` gives;
+NORMAL_MIN_BEAMS = 3
+# a bearing bin whose nearest reference point is more than this many beam spacings away is a
+# gap in the reference (no constraint there), not a neighbour one or two dropped beams away.
+GAP_SPACINGS = 2.0
+
 
 def local_normals(
-    xy: FloatArray, spacing_rad: float, radius_m: float, planarity: float, at: IntArray
+    xy: FloatArray,
+    spacing_rad: float,
+    radius_m: float,
+    planarity: float,
+    window_rad: float,
+    at: IntArray,
 ) -> tuple[ComplexArray, FloatArray, BoolArray]:
     """See `estimator.line_index.local_normals` (`at`: the points wanted)."""
     centre_i = at
     if centre_i.size == 0:
         return np.zeros(0, complex), np.zeros(0), np.zeros(0, bool)
-    half = max(3, round(math.radians(1.5) / max(spacing_rad, 1e-4)))
+    half = max(NORMAL_MIN_BEAMS, round(window_rad / max(spacing_rad, MIN_SPACING_RAD)))
     z = xy[:, 0] + 1j * xy[:, 1]
     # Padding beyond either end is NaN: never within the radius.
     padded = np.concatenate((np.full(half, np.nan, complex), z, np.full(half, np.nan, complex)))
@@ -284,8 +300,10 @@ def build_index(
     rho_m: FloatArray,
     spacing_rad: float,
     max_gap_m: float,
+    gap_spacings: float,
     normal_radius_m: float,
     planarity: float,
+    window_rad: float,
 ) -> tuple[float, IntArray, IntArray, ComplexArray, FloatArray]:
     """See `estimator.line_index.LineIndex.build`: (bin width, candidates, nearest, complex
     positions, table) of the points `xy` with their lines (start, stop, α, ρ)."""
@@ -294,7 +312,7 @@ def build_index(
     table = np.zeros((N_COLS, n + 1))
     gap = np.hypot(np.diff(x), np.diff(y))
     near = np.minimum(np.append(gap, np.inf), np.insert(gap, 0, np.inf))
-    table[COL_W, :n] = near < max_gap_m + 2.5 * spacing_rad * np.hypot(x, y)
+    table[COL_W, :n] = near < max_gap_m + gap_spacings * spacing_rad * np.hypot(x, y)
     # The points of each line (idx), and each one's line.
     length = stop - start
     line = np.repeat(np.arange(start.shape[0]), length)
@@ -315,7 +333,9 @@ def build_index(
         # A split point between two lines is their corner, well defined in both axes.
         off_line[stop[:-1][start[1:] - stop[:-1] == 1]] = False
     at = np.flatnonzero(off_line)
-    normal, rho, straight = local_normals(xy, spacing_rad, normal_radius_m, planarity, at)
+    normal, rho, straight = local_normals(
+        xy, spacing_rad, normal_radius_m, planarity, window_rad, at
+    )
     at = at[straight]
     table[COL_NX, at] = normal[straight].real
     table[COL_NY, at] = normal[straight].imag
@@ -338,7 +358,7 @@ def build_index(
     if n < 2:
         none = np.full(9, n, np.intp)
         return 1.0, np.full((9, 3), n, np.intp), none, pos, table
-    spacing = max(spacing_rad, 1e-4)
+    spacing = max(spacing_rad, MIN_SPACING_RAD)
     width = 0.5 * spacing
     n_bins = int(np.ceil(2.0 * np.pi / width))
     centres = -np.pi + (np.arange(n_bins + 1) % n_bins + 0.5) * width
@@ -348,7 +368,7 @@ def build_index(
     d_lo, d_hi = centres - padded[k - 1], padded[k] - centres
     nearest = np.where(d_lo <= d_hi, k - 1, k) % n
     candidates = np.stack(((nearest - 1) % n, nearest, (nearest + 1) % n), axis=1)
-    candidates[np.minimum(d_lo, d_hi) > 2.0 * spacing] = n
+    candidates[np.minimum(d_lo, d_hi) > GAP_SPACINGS * spacing] = n
     return width, candidates, np.ascontiguousarray(candidates[:, 1]), pos, table
 
 
@@ -612,11 +632,13 @@ def rotation_vote(
     theta_pred_rad: float,
     window_rad: float,
     sigma_rad: float,
+    length_cap_m: float,
 ) -> float:
     """See `estimator.matching.rotation_from_lines`."""
     if cur_alpha_rad.shape[0] == 0 or ref_alpha_rad.shape[0] == 0:
         return theta_pred_rad
-    w = np.minimum(cur_length_m, 3.0)[:, None] * np.minimum(ref_length_m, 3.0)[None, :]
+    cap = length_cap_m
+    w = np.minimum(cur_length_m, cap)[:, None] * np.minimum(ref_length_m, cap)[None, :]
     d = ref_alpha_rad[None, :] - cur_alpha_rad[:, None] - theta_pred_rad
     # Offsets from the prediction, wrapped to (−π/2, π/2].
     d = (np.remainder(d + 0.5 * np.pi, np.pi) - 0.5 * np.pi).ravel()

@@ -415,7 +415,8 @@ def _agrees(x: FloatArray, y: FloatArray, dist_m: float, angle_rad: float) -> bo
 
 
 def _lost_info(params: RobustParams) -> FloatArray:
-    return np.diag([params.lost_sigma_m**-2, params.lost_sigma_m**-2, params.lost_sigma_rad**-2])
+    cv = params.covariance
+    return np.diag([cv.lost_sigma_m**-2, cv.lost_sigma_m**-2, cv.lost_sigma_rad**-2])
 
 
 def _trivial(poses: FloatArray) -> Solution:

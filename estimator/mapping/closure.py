@@ -74,7 +74,7 @@ class Verified:
 def query_points(features: Features, params: RobustParams) -> FloatArray:
     """The query side of a registration, thinned as the tracker thins it."""
     xy = features.xy
-    return xy[:: -(-xy.shape[0] // params.max_query_points)] if xy.shape[0] else xy
+    return xy[:: -(-xy.shape[0] // params.registration.max_query_points)] if xy.shape[0] else xy
 
 
 def verify(
@@ -97,20 +97,25 @@ def verify(
     if vote:
         voted = starts[0].copy()
         voted[2] = rotation_from_lines(
-            query.features.lines,
-            ref.features.lines,
-            float(x0[2]),
-            params.rotation_window_rad,
-            params.rotation_sigma_rad,
+            query.features.lines, ref.features.lines, float(x0[2]), params.matching
         )
-        if abs(voted[2] - x0[2]) > params.rotation_sigma_rad:
+        if abs(voted[2] - x0[2]) > params.matching.rotation_sigma_rad:
             starts.insert(0, voted)
     best: Registration | None = None
     for x_start in starts:
-        reg = register(pts, ref.index, x_start, x_start, prior_info, _NO_CORNERS, params)
+        reg = register(
+            pts,
+            ref.index,
+            x_start,
+            x_start,
+            prior_info,
+            _NO_CORNERS,
+            params.registration,
+            params.range_sigma_m,
+        )
         if best is None or reg.support > best.support:
             best = reg
-        if reg.matched >= params.good_overlap * reg.queried:
+        if reg.matched >= params.registration.good_overlap * reg.queried:
             break
     assert best is not None
     return judge(best, params, max_sigma_m)
@@ -145,11 +150,15 @@ def edge_information(
     arbitrarily uncertain.
     """
     if not np.all(np.isfinite(info_geometry)) or not np.any(info_geometry):
-        cov = np.diag([params.lost_sigma_m**2, params.lost_sigma_m**2, params.lost_sigma_rad**2])
+        cv = params.covariance
+        cov = np.diag([cv.lost_sigma_m**2, cv.lost_sigma_m**2, cv.lost_sigma_rad**2])
         return np.asarray(np.linalg.inv(cov))
     noise = max(residual_m / params.range_sigma_m, 1.0)
     cov, _ = covariance_from_information(
-        info_geometry * INFO_SCALE, noise, params.degenerate_ratio, params.degenerate_sigma_m
+        info_geometry * INFO_SCALE,
+        noise,
+        params.covariance.degenerate_ratio,
+        params.covariance.degenerate_sigma_m,
     )
     if max_sigma_m is not None:
         cov_s = cov * LEVER_SCALE[:, None] * LEVER_SCALE[None, :]

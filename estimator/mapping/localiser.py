@@ -385,7 +385,8 @@ class Localiser:
         """Candidates from the whole map: corner pairs every scan, the search every few."""
         prm = self.params
         ref = self.reference
-        feats: Features = extract(xy, angles, spacing, self._robust)
+        rb = self._robust
+        feats: Features = extract(xy, angles, spacing, rb.segments, rb.corners, rb.range_sigma_m)
         oc = oriented_corners(feats, prm.corners.corner_range_m, prm.corners.arm_radius_m)
         poses, _ = ref.corner_hash.candidates(oc, prm.corners)
         found = list(poses)

@@ -311,7 +311,7 @@ def map_corners(map_: Map, params: RelocaliseParams) -> OrientedCorners:
         if ok.sum() < 0.5 * len(ranges):
             continue  # outside the building, or in a hall too wide to see: no corners here
         pts = np.column_stack((ranges[ok] * np.cos(angles[ok]), ranges[ok] * np.sin(angles[ok])))
-        feats = extract(pts, angles[ok], spacing, prm)
+        feats = extract(pts, angles[ok], spacing, prm.segments, prm.corners, prm.range_sigma_m)
         oc = oriented_corners(feats, params.corner_range_m, params.arm_radius_m)
         if len(oc):
             found_xy.append(oc.xy + np.array([u, v]))

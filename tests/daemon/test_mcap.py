@@ -168,7 +168,8 @@ def test_eval_mcap_holds_every_scan_pose_and_feature(tmp_path: Path) -> None:
         ok = scan.valid & (scan.ranges_m > 0)
         a, r = scan.angles_rad[ok], scan.ranges_m[ok]
         xy = np.column_stack((r * np.cos(a), r * np.sin(a)))
-        fresh = extract(xy, a, float(np.abs(np.diff(a)).mean()), prm)
+        spacing = float(np.abs(np.diff(a)).mean())
+        fresh = extract(xy, a, spacing, prm.segments, prm.corners, prm.range_sigma_m)
         points = sum(len(line.points) for line in entity.lines)
         assert points == 2 * len(fresh.lines)
         n_lines += len(fresh.lines)

@@ -127,7 +127,8 @@ def test_scan_picture_on_the_intel_log_matches_a_fresh_extraction(
     assert found is not None
     a = scan.angles_rad[scan.valid & (scan.ranges_m > 0)]
     spacing = float(np.abs(np.diff(a)).mean())
-    fresh = extract(found.points_xy, a, spacing, RobustParams())
+    prm = RobustParams()
+    fresh = extract(found.points_xy, a, spacing, prm.segments, prm.corners, prm.range_sigma_m)
     drawn = draw_scan(found, tmp_path / "intel.png", title="intel")
     assert drawn.counts["lines"] == len(fresh.lines) > 0
     assert drawn.counts["corners"] == len(fresh.corners)

@@ -82,7 +82,8 @@ def _features(scan: Scan) -> tuple[Features, np.ndarray, np.ndarray]:
     xy = np.ascontiguousarray(scan.points_xy())
     angles = np.ascontiguousarray(scan.angles_rad[scan.valid])
     spacing = float(np.mean(np.abs(np.diff(scan.angles_rad))))
-    return extract(xy, angles, spacing, PRM), xy, angles
+    feats = extract(xy, angles, spacing, PRM.segments, PRM.corners, PRM.range_sigma_m)
+    return feats, xy, angles
 
 
 def _same(got: Any, want: Any, where: str) -> None:
@@ -104,7 +105,7 @@ def _kernel_calls(scan: Scan) -> list[tuple[str, tuple[Any, ...]]]:
     """Every kernel with the arguments the estimator gives it on this scene."""
     feats, xy, angles = _features(scan)
     lines, corners = feats.lines, feats.corners
-    index = feats.index(PRM)
+    index = feats.index(PRM.segments)
     moved = Pose2(0.05, -0.03, 0.02)
     c, s = math.cos(moved.theta_rad), math.sin(moved.theta_rad)
     query = np.ascontiguousarray((xy - [moved.x_m, moved.y_m]) @ np.array([[c, -s], [s, c]]))
@@ -121,8 +122,11 @@ def _kernel_calls(scan: Scan) -> list[tuple[str, tuple[Any, ...]]]:
     return [
         ("valid_points", (scan.ranges_m, scan.angles_rad, scan.valid, 30.0)),
         ("is_ring", (angles,)),
-        ("break_before", (xy, angles, PRM.breakpoint_lambda_rad, PRM.range_sigma_m, True)),
-        ("break_before", (xy, angles, PRM.breakpoint_lambda_rad, PRM.range_sigma_m, False)),
+        ("break_before", (xy, angles, PRM.segments.breakpoint_lambda_rad, PRM.range_sigma_m, True)),
+        (
+            "break_before",
+            (xy, angles, PRM.segments.breakpoint_lambda_rad, PRM.range_sigma_m, False),
+        ),
         (
             "split",
             (xy, np.array([0, 40], np.intp), np.array([40, len(xy)], np.intp), 0.03, 0.01, 5),
@@ -148,22 +152,29 @@ def _kernel_calls(scan: Scan) -> list[tuple[str, tuple[Any, ...]]]:
             (
                 xy,
                 angles,
-                PRM.breakpoint_lambda_rad,
+                PRM.segments.breakpoint_lambda_rad,
                 PRM.range_sigma_m,
-                PRM.split_tol_m,
-                PRM.split_tol_per_m,
-                PRM.segment_min_points,
-                PRM.segment_min_length_m,
+                PRM.segments.split_tol_m,
+                PRM.segments.split_tol_per_m,
+                PRM.segments.min_points,
+                PRM.segments.min_length_m,
                 2,
-                PRM.corner_min_angle_rad,
-                PRM.corner_max_gap_m,
-                PRM.corner_sigma_floor_m,
+                PRM.corners.min_angle_rad,
+                PRM.corners.max_gap_m,
+                PRM.corners.sigma_floor_m,
             ),
         ),
         ("seam_shift", (xy, np.zeros(len(xy), bool))),
         (
             "local_normals",
-            (feats.xy, feats.spacing_rad, 0.2, 0.1, np.arange(len(feats.xy), dtype=np.intp)),
+            (
+                feats.xy,
+                feats.spacing_rad,
+                0.2,
+                0.1,
+                math.radians(1.5),
+                np.arange(len(feats.xy), dtype=np.intp),
+            ),
         ),
         (
             "build_index",
@@ -175,8 +186,10 @@ def _kernel_calls(scan: Scan) -> list[tuple[str, tuple[Any, ...]]]:
                 lines.rho_m,
                 feats.spacing_rad,
                 0.03,
+                2.5,
                 0.2,
                 0.1,
+                math.radians(1.5),
             ),
         ),
         (
@@ -254,6 +267,7 @@ def _kernel_calls(scan: Scan) -> list[tuple[str, tuple[Any, ...]]]:
                 0.0,
                 0.35,
                 0.0175,
+                3.0,
             ),
         ),
     ]
@@ -447,7 +461,7 @@ def test_a_non_finite_point_gets_no_constraint_rather_than_a_crash() -> None:
     """The compiled lookup of a point with no bearing (NaN) returns the sentinel (weight 0): a
     bin computed from NaN must never index memory outside the table."""
     feats, _xy, _angles = _features(SCENES[0][1])
-    index = feats.index(PRM)
+    index = feats.index(PRM.segments)
     compiled = kernels.load("numba")
     pts = np.array([complex(np.nan, 0.0), complex(1.0, np.nan), complex(np.nan, np.nan)])
     for fine in (True, False):

@@ -23,9 +23,12 @@ from estimator.line_index import (
 )
 from estimator.lines import Lines, fit_lines
 from estimator.matching import rotation_from_lines
-from estimator.params import RobustParams
+from estimator.params import MatchParams, RobustParams, SegmentParams
 from estimator.registration import CornerTerms
 from estimator.types import Pose2
+
+# The bearing window of the estimator's local normals.
+WINDOW_RAD = SegmentParams().normal_window_rad
 
 
 def test_corner_terms_match_the_per_pair_normal_equations() -> None:
@@ -58,8 +61,9 @@ def _room_index() -> tuple[np.ndarray, LineIndex]:
     ranges = cast(room(), Pose2(0.3, -0.4, 0.2), angles, 30.0)
     ok = np.isfinite(ranges)
     xy = np.column_stack((ranges * np.cos(angles), ranges * np.sin(angles)))[ok]
-    feats = extract(xy, angles[ok], float(angles[1] - angles[0]), prm)
-    return feats.xy, feats.index(prm)
+    spacing = float(angles[1] - angles[0])
+    feats = extract(xy, angles[ok], spacing, prm.segments, prm.corners, prm.range_sigma_m)
+    return feats.xy, feats.index(prm.segments)
 
 
 def test_fine_lookup_takes_the_spatially_nearest_of_three_bearing_neighbours() -> None:
@@ -105,7 +109,7 @@ def test_index_constrains_split_points_in_both_axes_and_straight_clutter_along_i
     piece = np.column_stack((1.0 + 0.03 * np.arange(4), -1.0 - 0.03 * np.arange(4)))  # 45°
     xy = np.vstack((wall_a, wall_b, piece, [[-2.0, 2.0]]))
     lines = fit_lines(xy, np.array([0, 30]), np.array([29, 59]), 0.01)
-    index = LineIndex.build(xy, lines, math.radians(0.5), 1.0)
+    index = LineIndex.build(xy, lines, math.radians(0.5), SegmentParams(clutter_max_gap_m=1.0))
     # Table columns are sorted by bearing: find each point's column by its position.
     col = {complex(round(z.real, 9), round(z.imag, 9)): i for i, z in enumerate(index.xy[:-1])}
 
@@ -161,7 +165,8 @@ def test_rotation_vote_finds_the_kernel_density_peak() -> None:
         c, s = math.cos(turn), math.sin(turn)
         cur = fit_lines(pts @ np.array([[c, s], [-s, c]]), start, stop, 0.01)
         pred = -turn + rng.uniform(-0.1, 0.1)  # the points turned by +turn: θ = −turn
-        got = rotation_from_lines(cur, ref, pred, window, sigma)
+        vote = MatchParams(rotation_window_rad=window, rotation_sigma_rad=sigma)
+        got = rotation_from_lines(cur, ref, pred, vote)
         want = _kde_vote(cur, ref, pred, window, sigma)
         assert abs(got - want) < 0.2 * sigma
         assert abs(got + turn) < 0.5 * sigma
@@ -229,7 +234,7 @@ def test_local_normals_match_an_eigen_decomposition_per_point() -> None:
     clutter = rng.uniform(-3, 3, (30, 2))
     xy = np.vstack((wall, corner, circle, clutter))
     spacing = math.radians(0.5)
-    normal, rho, straight = local_normals(xy, spacing, 0.2, 0.1)
+    normal, rho, straight = local_normals(xy, spacing, 0.2, 0.1, WINDOW_RAD)
     ref_normal, ref_rho, ref_straight = _normals_by_loop(xy, 3, 0.2, 0.1)
     np.testing.assert_array_equal(straight, ref_straight)
     # Same line up to the normal's sign.
@@ -255,10 +260,10 @@ def test_local_normals_of_a_straight_run_are_its_line(
     along = normal_true * 1j
     z = rho_m * normal_true + along * np.linspace(-0.15, 0.15, 13)
     xy = np.column_stack((z.real, z.imag))
-    normal, rho, straight = local_normals(xy, math.radians(spacing_deg), 0.2, 0.1)
+    normal, rho, straight = local_normals(xy, math.radians(spacing_deg), 0.2, 0.1, WINDOW_RAD)
     assert straight.all()
     # The same line, whatever the normal's sign: n·n_true = ±1 and ρ matches with that sign.
     dot = (normal * normal_true.conjugate()).real
     np.testing.assert_allclose(np.abs(dot), 1.0, atol=1e-9)
     np.testing.assert_allclose(rho * np.sign(dot), rho_m, atol=1e-9)
-    assert local_normals(np.zeros((0, 2)), 0.01, 0.2, 0.1)[2].shape == (0,)
+    assert local_normals(np.zeros((0, 2)), 0.01, 0.2, 0.1, WINDOW_RAD)[2].shape == (0,)

@@ -13,12 +13,13 @@ from estimator.segments import break_before, is_ring
 from estimator.types import Pose2
 
 PARAMS = RobustParams()
+_GROUPS = (PARAMS.segments, PARAMS.corners, PARAMS.range_sigma_m)
 
 
 def features_of(scan):  # type: ignore[no-untyped-def]
     xy = scan.points_xy()
     angles = scan.angles_rad[scan.valid]
-    return extract(xy, angles, float(np.mean(np.diff(scan.angles_rad))), PARAMS)
+    return extract(xy, angles, float(np.mean(np.diff(scan.angles_rad))), *_GROUPS)
 
 
 def test_square_room_gives_four_lines_and_four_corners_at_the_truth() -> None:
@@ -65,7 +66,7 @@ def test_occluding_edges_break_and_make_no_corner() -> None:
     scan = make_scan(walls, Pose2(), n_beams=361, fov_rad=math.pi)
     xy = scan.points_xy()
     angles = scan.angles_rad[scan.valid]
-    breaks = break_before(xy, angles, PARAMS.breakpoint_lambda_rad, 0.01, ring=False)
+    breaks = break_before(xy, angles, PARAMS.segments.breakpoint_lambda_rad, 0.01, ring=False)
     assert int(breaks.sum()) == 3  # the start, onto the box, off the box
     feats = features_of(scan)
     # The box's front face (x = 2) and the far wall (x = 6) are parallel: no corner between
@@ -105,16 +106,19 @@ def test_refit_keeps_the_segmentation_and_refits_moved_points() -> None:
     xy = scan.points_xy()
     angles = scan.angles_rad[scan.valid]
     spacing = float(np.mean(np.diff(scan.angles_rad)))
-    feats = extract(xy, angles, spacing, PARAMS)
+    feats = extract(xy, angles, spacing, *_GROUPS)
     assert feats.shift != 0  # the seam case: refit must roll the same way
-    same = refit(feats, xy, PARAMS)
+    same = refit(feats, xy, PARAMS.corners, PARAMS.range_sigma_m)
     np.testing.assert_array_equal(same.xy, feats.xy)
     np.testing.assert_allclose(same.lines.rho_m, feats.lines.rho_m)
     np.testing.assert_allclose(same.corners.xy, feats.corners.xy)
     # Moved by a small rigid motion (2 mm, 0.05°): as a deskew correction would.
     c, s = math.cos(math.radians(0.05)), math.sin(math.radians(0.05))
     moved = xy @ np.array([[c, s], [-s, c]]) + [0.002, -0.001]
-    fresh, again = extract(moved, angles, spacing, PARAMS), refit(feats, moved, PARAMS)
+    fresh, again = (
+        extract(moved, angles, spacing, *_GROUPS),
+        refit(feats, moved, PARAMS.corners, PARAMS.range_sigma_m),
+    )
     np.testing.assert_array_equal(again.lines.start, fresh.lines.start)
     np.testing.assert_allclose(again.lines.alpha_rad, fresh.lines.alpha_rad, atol=1e-12)
     np.testing.assert_allclose(again.lines.rho_m, fresh.lines.rho_m, atol=1e-12)

@@ -12,6 +12,7 @@ from hypothesis import strategies as st
 from estimator.covariance import covariance_from_information
 from estimator.lines import fit_lines
 from estimator.matching import consistent_pairs, rotation_from_lines
+from estimator.params import MatchParams
 from estimator.solve import apply, rigid_from_two_pairs, solve3, weighted_kabsch
 
 transforms = st.tuples(
@@ -102,5 +103,5 @@ def test_rotation_vote_finds_the_turn_between_wall_sets() -> None:
     turn = math.radians(7.0)
     c, s = math.cos(-turn), math.sin(-turn)
     cur = fit_lines(xy @ np.array([[c, s], [-s, c]]), start, stop, 0.01)  # seen turned by +7°
-    got = rotation_from_lines(cur, ref, 0.0, math.radians(20.0), math.radians(1.0))
+    got = rotation_from_lines(cur, ref, 0.0, MatchParams())
     assert abs(got - turn) < math.radians(0.2)

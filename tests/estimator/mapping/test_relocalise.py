@@ -83,7 +83,9 @@ def test_the_search_ranks_the_true_pose_first(warehouse: MapReference) -> None:
     s = sim.scan(0)
     scan = s.to_scan()
     xy = scan.points_xy()
-    feats = extract(xy, scan.angles_rad[scan.valid], math.radians(1.0), RobustParams())
+    prm = RobustParams()
+    angles = scan.angles_rad[scan.valid]
+    feats = extract(xy, angles, math.radians(1.0), prm.segments, prm.corners, prm.range_sigma_m)
     poses, _ = warehouse.search.candidates(xy, feats.lines.alpha_rad, feats.lines.length_m)
     fits = [fit_to_map(xy, warehouse.index, p, np.eye(3), FitParams()) for p in poses]
     best = max(fits, key=lambda f: f.inlier_share)
