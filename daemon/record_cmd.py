@@ -3,13 +3,13 @@ record live daemons over Zenoh into an MCAP file that Foxglove opens.
 
 A Zenoh client on loopback (no scouting) subscribes to the robots' lidarloc keys and writes, per
 robot, under `/robots/{robot}/` (see `daemon.mcap_out`): `pose` (foxglove.PoseInFrame) and `/tf`
-(odom → base_link → laser, the laser's mount from `--mount`), `features` (foxglove.SceneUpdate:
-the scan's lines, and its corners as spheres, green when matched) and `status` (JSON). With
-`--map DIR` the map is written once as a foxglove.Grid. Log times are the messages' own stamps
-(sensor time of the scan for pose and corners). A daemon with `[daemon] points_hz` set sends
-some scans' points, thinned (`corners.points`): they are written as `points`
+(odom → base_link → laser, the laser's mount from the robot's status, or `--mount`), `features`
+(foxglove.SceneUpdate: the scan's lines, and its corners as spheres, green when matched) and
+`status` (JSON). With `--map DIR` the map is written once as a foxglove.Grid. Log times are the
+messages' own stamps (sensor time of the scan for pose and corners). A daemon with `[daemon]
+points_hz` set sends some scans' points, thinned (`corners.points`): they are written as `points`
 (foxglove.PointCloud). A recording of every full scan (foxglove.LaserScan) is `eval --mcap` on a
-log or a capture (`lidarloc capture`).
+log or on a raw capture (`python -m drivers.record`, see docs/drivers.md).
 
 Stops after `--seconds` (default: at Ctrl-C or SIGTERM) and prints what it wrote. Exit codes: 0,
 1 when nothing could be reached or nothing arrived, 78 for a bad argument file (map, mount).
@@ -47,9 +47,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--mount",
-        default="0,0,0",
         metavar="X,Y,YAW",
-        help="the laser's pose on the robot (m, m, rad) for base_link → laser (default 0,0,0)",
+        help="the laser's pose on the robot (m, m, rad) for base_link → laser (default: what "
+        "each robot's status says, its [lidar.mount])",
     )
     parser.add_argument("--map", type=Path, metavar="DIR", help="a map folder to add as a grid")
     parser.add_argument(
@@ -78,14 +78,20 @@ def run(args: argparse.Namespace) -> int:
     from protocol.keys import InvalidKeyError, robot_keys, robot_of
     from protocol.messages import Corners, Pose, Status
 
-    try:
-        mount_xyz = [float(v) for v in args.mount.split(",")]
-        if len(mount_xyz) != 3 or not all(map(math.isfinite, mount_xyz)):
-            raise ValueError
-    except ValueError:
-        print(f"lidarloc record: --mount {args.mount!r}: expected X,Y,YAW numbers", file=sys.stderr)
-        return 2
-    mount = Pose2(*mount_xyz)
+    fixed_mount: Pose2 | None = None
+    if args.mount is not None:
+        try:
+            mount_xyz = [float(v) for v in args.mount.split(",")]
+            if len(mount_xyz) != 3 or not all(map(math.isfinite, mount_xyz)):
+                raise ValueError
+        except ValueError:
+            print(
+                f"lidarloc record: --mount {args.mount!r}: expected X,Y,YAW numbers",
+                file=sys.stderr,
+            )
+            return 2
+        fixed_mount = Pose2(*mount_xyz)
+    mounts: dict[str, Pose2] = {}  # per robot, from its status (before the first: none)
     try:
         keyexpr = robot_keys(args.robot).all if args.robot else (args.key or DEFAULT_KEY)
     except InvalidKeyError as exc:
@@ -163,6 +169,7 @@ def run(args: argparse.Namespace) -> int:
             robots.add(robot)
             if isinstance(msg, Pose):
                 base = Pose2(msg.x, msg.y, msg.theta)
+                mount = fixed_mount or mounts.get(robot, Pose2())
                 recording.pose(robot, msg.stamp_ns, base, mount, frame=msg.frame)
             elif isinstance(msg, Corners):
                 import numpy as np
@@ -174,6 +181,7 @@ def run(args: argparse.Namespace) -> int:
                 if msg.points:
                     recording.points(robot, msg.stamp_ns, np.array(msg.points, np.float64))
             elif isinstance(msg, Status):
+                mounts[robot] = Pose2(*msg.laser_mount)
                 recording.status(robot, msg.stamp_ns, to_builtins(msg))
         sub.undeclare()  # type: ignore[no-untyped-call]
     finally:

@@ -137,6 +137,7 @@ class Daemon:
         self._slot: LatestSlot[Scan] = LatestSlot()
         mount = config.lidar.mount
         mount_pose = Pose2(mount.x, mount.y, mount.yaw)
+        self._mount = (mount.x, mount.y, mount.yaw)
         self.reader = Reader(
             self._make_driver, self._slot, device.port, config.daemon, stop, device.device_error
         )
@@ -439,6 +440,7 @@ class Daemon:
                 if self.localisation is not None
                 else LocalizationStatus()
             ),
+            laser_mount=self._mount,
         )
 
     # -- publishing (worker and main thread) ---------------------------------------------------

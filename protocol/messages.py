@@ -307,6 +307,8 @@ class Status(Message, frozen=True, kw_only=True, tag="status"):
             RTC, a date set by hand). Each moved the published stamps once; no pose moved.
         clock_step_s: the size of the last one, s (negative: back), 0.0 if none.
         localization: localisation in a map (`[map] file`).
+        laser_mount: the laser's pose on the robot (x m, y m, yaw rad; `[lidar.mount]`): what
+            takes the `corners` message's laser frame to the robot frame of `pose`.
     """
 
     robot: str
@@ -328,6 +330,7 @@ class Status(Message, frozen=True, kw_only=True, tag="status"):
     clock_steps: int = 0
     clock_step_s: float = 0.0
     localization: LocalizationStatus = msgspec.field(default_factory=LocalizationStatus)
+    laser_mount: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
 
 class SetPoseRequest(Message, frozen=True, kw_only=True, tag="set_pose"):

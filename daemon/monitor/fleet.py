@@ -20,6 +20,8 @@ from collections import deque
 from dataclasses import dataclass, field
 from typing import Any
 
+import msgspec
+
 from protocol.codec import non_finite_path
 from protocol.messages import Corners, Pose, Status
 
@@ -221,8 +223,11 @@ class FleetState:
                 "age_s": None if view.last_rx_s is None else max(0.0, now_s - view.last_rx_s),
                 "pose": _pose_dict(view.pose),
                 "pose_rate_hz": rate_hz,
-                "corners": _corners_dict(view.corners, view.corners_pose, view.corners_exact),
-                "scan": _scan_dict(view.scan_points, view.scan_pose),
+                # laser-frame items are drawn from the laser's pose: the robot's and its mount
+                "corners": _corners_dict(
+                    view.corners, _laser(view.corners_pose, view.status), view.corners_exact
+                ),
+                "scan": _scan_dict(view.scan_points, _laser(view.scan_pose, view.status)),
                 "status": _status_dict(view.status),
                 "rejected": view.rejected,
                 "trail": {"from": start, "reset": trail_from < first_kept, "points": points},
@@ -258,6 +263,21 @@ def _pose_dict(pose: Pose | None) -> dict[str, Any] | None:
         "corners_matched": pose.corners_matched,
         "residual_m": pose.residual_m,
     }
+
+
+def _laser(pose: Pose | None, status: Status | None) -> Pose | None:
+    """The laser's pose for the robot's `pose`: composed with the mount its status gives (none
+    known yet: the robot's own pose)."""
+    if pose is None or status is None or status.laser_mount == (0.0, 0.0, 0.0):
+        return pose
+    mx, my, myaw = status.laser_mount
+    c, s = math.cos(pose.theta), math.sin(pose.theta)
+    return msgspec.structs.replace(
+        pose,
+        x=pose.x + c * mx - s * my,
+        y=pose.y + s * mx + c * my,
+        theta=math.remainder(pose.theta + myaw, math.tau),
+    )
 
 
 def _corners_dict(corners: Corners | None, pose: Pose | None, exact: bool) -> dict[str, Any] | None:

@@ -206,8 +206,10 @@ def test_eval_mcap_with_a_map_adds_a_grid(tmp_path: Path) -> None:
 
 def test_record_writes_what_a_live_daemon_publishes(tmp_path: Path, port: int) -> None:
     robot = "rec-01"
-    # the points of two scans a second, as a monitor's robot sends them
-    config = daemon_config(robot, port, extra="[daemon]\npoints_hz = 2.0")
+    # the points of two scans a second, as a monitor's robot sends them; a laser 0.2 m ahead
+    config = daemon_config(
+        robot, port, extra="[daemon]\npoints_hz = 2.0\n[lidar.mount]\nx = 0.2\nyaw = 0.1"
+    )
     daemon = DaemonProcess(tmp_path, "daemon", config)
     session = None
     try:
@@ -271,11 +273,20 @@ def test_record_writes_what_a_live_daemon_publishes(tmp_path: Path, port: int) -
         assert 2 * math.atan2(msg.pose.orientation.z, msg.pose.orientation.w) == pytest.approx(
             p.theta, abs=1e-9
         )
-    for _, msg in messages["/tf"]:
+    # The laser's mount comes from the robot's status: from the first status on, every
+    # base_link → laser transform is the configured [lidar.mount].
+    first_status = min(t for t, _ in messages[f"{base}/status"])
+    mounts = []
+    for log_time, msg in messages["/tf"]:
         assert [t.child_frame_id for t in msg.transforms] == [
             f"{robot}/base_link",
             f"{robot}/laser",
         ]
+        laser = msg.transforms[1]
+        yaw = 2 * math.atan2(laser.rotation.z, laser.rotation.w)
+        mounts.append((log_time, laser.translation.x, laser.translation.y, yaw))
+    after = [m[1:] for m in mounts if m[0] > first_status + 10**9]  # a status a second
+    assert after and all(m == pytest.approx((0.2, 0.0, 0.1)) for m in after), mounts
     for _, status in messages[f"{base}/status"]:
         assert status["robot"] == robot and status["kind"] == "status"
 

@@ -68,6 +68,24 @@ def test_corners_are_placed_on_the_pose_of_their_own_scan() -> None:
     assert corners["exact"] is False and corners["pose"]["seq"] == 8  # the latest, flagged
 
 
+def test_laser_frame_items_are_drawn_from_the_laser_on_its_mount() -> None:
+    state = FleetState()
+    state.on_pose("r", Pose(robot="r", seq=3, stamp_ns=1, x=1.0, y=2.0, theta=math.pi / 2), 0.0)
+    corners = Corners(robot="r", seq=3, stamp_ns=1, points=[(1.0, 0.0)])
+    state.on_corners("r", corners, 0.0)
+    snap = state.snapshot("r", 0, 0.0)[0]
+    assert snap["corners"]["pose"]["x"] == 1.0  # no status yet: the robot's own pose
+    # a laser 0.3 m ahead of the robot's centre, turned by 90°
+    mount = (0.3, 0.0, math.pi / 2)
+    state.on_status("r", Status(robot="r", stamp_ns=1, state="ok", laser_mount=mount), 0.1)
+    snap = state.snapshot("r", 0, 0.1)[0]
+    for drawn in (snap["corners"]["pose"], snap["scan"]["pose"]):
+        # the robot faces +y: 0.3 m ahead is (1.0, 2.3), and the laser faces −x
+        assert (drawn["x"], drawn["y"]) == pytest.approx((1.0, 2.3))
+        assert drawn["theta"] == pytest.approx(math.pi)
+    assert snap["pose"]["x"] == 1.0 and snap["pose"]["y"] == 2.0  # the robot itself unmoved
+
+
 def test_non_finite_messages_are_rejected_and_counted() -> None:
     state = FleetState()
     assert state.on_pose("r", pose(0, 1.0), 0.0)
