@@ -118,11 +118,15 @@ def _serve(config: Config) -> int:
     try:
         with open_device_source(config) as device:
             estimator = build_estimator(config.estimator)
+            clock = None
             if os.environ.get("LIDARLOC_TEST_HOOKS") == "1":
-                from daemon.hooks import install_test_hooks
+                from daemon.hooks import install_test_hooks, stepped_wall_clock
+                from daemon.wallclock import EpochClock
 
                 estimator = install_test_hooks(estimator, stop)
-            daemon = Daemon(config, device, stop, version(), estimator=estimator)
+                if offset_file := os.environ.get("LIDARLOC_TEST_WALL_OFFSET_FILE"):
+                    clock = EpochClock(wall_ns=stepped_wall_clock(offset_file))
+            daemon = Daemon(config, device, stop, version(), estimator=estimator, clock=clock)
             if sys.stderr.isatty():  # a person at a terminal, not systemd's journal
                 print(watch_hint(config), file=sys.stderr)
             # What is loaded now (numba, Zenoh, numpy: ~10⁵ objects) lives as long as the

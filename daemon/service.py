@@ -406,7 +406,7 @@ class Daemon:
         last_error = self.reader.last_error or self.worker.last_error
         return Status(
             robot=self.config.robot.id,
-            stamp_ns=time.time_ns(),
+            stamp_ns=self.clock.to_wall_ns(self.clock.now_ns()),  # the wall clock, as checked
             state=state or self.state(),
             device=self.device.label,
             scan_rate_hz=round(self.reader.scan_rate_hz(), 3),
