@@ -19,6 +19,7 @@ BENCHMARKS: dict[str, str] = {
     "fleet": "fleet_bench:main",
     "tracking": "tracking_bench:main",
     "localise": "localise_bench:main",
+    "startup": "startup_bench:main",
 }
 
 

@@ -109,6 +109,9 @@ def _serve(config: Config) -> int:
     zenoh.init_log_from_env_or("error")
     log = get_logger("daemon.run")
     session_config(config.zenoh)  # refuse a bad Zenoh config before touching any device
+    from estimator import kernels
+
+    kernels.prepare_in_background()  # loads while the device opens and the session comes up
 
     stop = threading.Event()
     received: list[str] = []  # the signals, logged once the daemon has stopped

@@ -36,7 +36,7 @@ from daemon.slot import LatestSlot
 from daemon.wallclock import EpochClock
 from daemon.worker import SetPoseTicket, Worker
 from daemon.zenoh_session import error_text, open_session, session_dict
-from estimator import Estimator, make_estimator
+from estimator import Estimator, kernels, make_estimator
 from estimator.scan import Scan
 from estimator.types import Pose2, wrap_angle
 from protocol.codec import Codec, CodecError
@@ -279,7 +279,12 @@ class Daemon:
         watchdog_s = sdnotify.watchdog_interval_s()
         state = self.state()
         self._publish_status(state)
-        sdnotify.ready(self._status_line(state))
+        # The kernels may still be loading on their own thread (`lidarloc run` starts them while
+        # the device and the session come up): READY, and the watchdog's pings, wait for them,
+        # so that a cold compile counts against systemd's start timeout, not its watchdog.
+        ready = kernels.wait_prepared(0.0)
+        if ready:
+            sdnotify.ready(self._status_line(state))
         log.info(
             "started",
             robot=self.config.robot.id,
@@ -297,6 +302,9 @@ class Daemon:
         next_link_check_s = time.monotonic()
         while not self.stop.wait(0.05):
             now_s = time.monotonic()
+            if not ready and kernels.wait_prepared(0.0):
+                ready = True
+                sdnotify.ready(self._status_line(state))
             if self.clock.check() is not None:  # logged there, once
                 next_status_s = now_s  # and in the next status, at once
             self._answer_waiting_set_poses(now_s)
@@ -323,7 +331,7 @@ class Daemon:
             if now_s >= next_status_s:
                 self._publish_status(state)
                 next_status_s = now_s + cfg.status_period_s
-            if watchdog_s is not None and now_s >= next_ping_s:
+            if ready and watchdog_s is not None and now_s >= next_ping_s:
                 if self.healthy(now_s):
                     sdnotify.watchdog()
                 next_ping_s = now_s + watchdog_s

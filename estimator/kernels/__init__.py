@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import importlib
 import os
+import threading
 from types import ModuleType
 
 from estimator.kernels import numpy_kernels
@@ -71,18 +72,61 @@ def select(choice: str) -> ModuleType:
     return _active
 
 
-_prepared: set[str] = set()
+_prepared: dict[str, threading.Event] = {}  # per implementation: set once its warm-up is done
+_prepared_lock = threading.Lock()
+_warming = threading.local()  # set on the thread running `warm_up`: its own estimator must not wait
+
+
+def _claim() -> tuple[threading.Event, bool]:
+    """The active implementation's warm-up event, and whether this caller is the one to run it."""
+    with _prepared_lock:
+        done = _prepared.get(_active.NAME)
+        if done is not None:
+            return done, False
+        done = _prepared[_active.NAME] = threading.Event()
+    if _active is numpy_kernels:
+        done.set()  # nothing to compile
+        return done, False
+    return done, True
+
+
+def _warm_then_set(done: threading.Event) -> None:
+    try:
+        warm_up()
+    finally:
+        done.set()  # a failed warm-up leaves each kernel to compile at its first call
 
 
 def prepare() -> None:
     """`warm_up()` once per process and implementation (the estimator calls it when it is
     made): compiling, or loading from the cache, at the first scan instead would stall that
-    scan by up to a second warm, and by the whole compile cold."""
-    if _active.NAME in _prepared:
+    scan by up to a second warm, and by the whole compile cold. While a warm-up runs on another
+    thread (`prepare_in_background`) it returns at once: a kernel called before its load is
+    done waits for it (numba's dispatchers serialise compiling and loading under one lock)."""
+    if getattr(_warming, "active", False):
         return
-    _prepared.add(_active.NAME)
-    if _active is not numpy_kernels:
-        warm_up()
+    done, first = _claim()
+    if first:
+        _warm_then_set(done)
+
+
+def prepare_in_background() -> None:
+    """Start `prepare()` on a thread of its own, for a caller with other things to do meanwhile
+    (the daemon opens its device and its session: loading the kernels from a warm cache is ~1 s
+    that needs neither); `wait_prepared()` then waits for it."""
+    done, first = _claim()
+    if first:
+        threading.Thread(
+            target=_warm_then_set, args=(done,), name="lidarloc-kernels", daemon=True
+        ).start()
+
+
+def wait_prepared(timeout_s: float | None = None) -> bool:
+    """Wait for the active implementation's warm-up to end (at once if none was started);
+    False if `timeout_s` passed first."""
+    with _prepared_lock:
+        done = _prepared.get(_active.NAME)
+    return True if done is None else done.wait(timeout_s)
 
 
 def warm_up() -> float:
@@ -90,13 +134,24 @@ def warm_up() -> float:
     the estimator on a small synthetic scene; returns the seconds it took."""
     import time
 
+    started = time.perf_counter()
+    _warming.active = True  # the estimator made here must not warm up again, nor wait for it
+    try:
+        _run_every_kernel()
+    finally:
+        _warming.active = False
+    with _prepared_lock:
+        _prepared.setdefault(_active.NAME, threading.Event()).set()
+    return time.perf_counter() - started
+
+
+def _run_every_kernel() -> None:
+    """The estimator on a small scene, then each kernel its modules call from Python."""
     import numpy as np
 
     from estimator.robust import RobustEstimator
     from estimator.scan import Scan
 
-    _prepared.add(_active.NAME)  # the estimator made here must not warm up again
-    started = time.perf_counter()
     angles = np.linspace(-np.pi, np.pi, 360, endpoint=False)
     est = RobustEstimator()
     for k in range(4):
@@ -137,7 +192,6 @@ def warm_up() -> float:
     starts = np.flatnonzero(breaks)
     stops = np.append(starts[1:], len(feats.xy))
     split(feats.xy, starts, stops, seg.split_tol_m, seg.split_tol_per_m, seg.min_points)
-    return time.perf_counter() - started
 
 
 def _room_ranges(angles_rad: FloatArray, x_m: float) -> FloatArray:
