@@ -16,6 +16,8 @@ import sys
 DEFAULT_KEYEXPR = "robots/*/lidarloc/**"
 DEFAULT_CONNECT = "tcp/127.0.0.1:7447"
 RETRY_S = 0.5  # between attempts to reach a daemon that is not up yet
+RING_SAMPLES = 1024  # samples held for a terminal that is behind; beyond, the oldest go
+POLL_S = 0.01  # the ring is polled this often when empty
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -54,9 +56,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    import contextlib
     import json
-    import queue
     import signal
     import threading
     import time
@@ -70,7 +70,6 @@ def run(args: argparse.Namespace) -> int:
     endpoints = args.connect or [DEFAULT_CONNECT]
     config = zenoh.Config.from_json5(json.dumps(loopback_defaults("client", connect=endpoints)))
     codec = Codec()
-    lines: queue.Queue[str] = queue.Queue(maxsize=1024)
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     signal.signal(signal.SIGINT, lambda *_: stop.set())
@@ -87,7 +86,7 @@ def run(args: argparse.Namespace) -> int:
         except msgspec.DecodeError:
             return {"raw": payload.decode(errors="replace")}
 
-    def on_sample(sample: zenoh.Sample) -> None:
+    def line_of(sample: zenoh.Sample) -> str:
         key = str(sample.key_expr)
         if args.liveliness:
             line = {"key": key, "alive": sample.kind == zenoh.SampleKind.PUT}
@@ -98,8 +97,7 @@ def run(args: argparse.Namespace) -> int:
                 "encoding": encoding,
                 "message": describe(sample.payload.to_bytes(), encoding),
             }
-        with contextlib.suppress(queue.Full):  # the terminal cannot keep up: drop, never block
-            lines.put_nowait(json.dumps(line, separators=(",", ":")))
+        return json.dumps(line, separators=(",", ":"))
 
     deadline_s = time.monotonic() + args.timeout if args.timeout > 0 else None
     where = ", ".join(endpoints)
@@ -124,19 +122,23 @@ def run(args: argparse.Namespace) -> int:
                 return 0
     printed = 0
     try:
+        # A ring, not a Python callback on Zenoh's own thread: the terminal that cannot keep up
+        # loses the oldest lines, never stalls the session, and no callback is left running
+        # while the process exits (which can abort it).
+        ring: zenoh.handlers.RingChannel[zenoh.Sample] = zenoh.handlers.RingChannel(RING_SAMPLES)
         if args.liveliness:
-            sub = session.liveliness().declare_subscriber(args.keyexpr, on_sample, history=True)
+            sub = session.liveliness().declare_subscriber(args.keyexpr, ring, history=True)
         else:
-            sub = session.declare_subscriber(args.keyexpr, on_sample)
+            sub = session.declare_subscriber(args.keyexpr, ring)
         while not stop.is_set() and (args.count <= 0 or printed < args.count):
-            try:
-                line = lines.get(timeout=0.1)
-            except queue.Empty:
+            sample = sub.try_recv()
+            if sample is None:
                 if deadline_s is not None and printed == 0 and time.monotonic() > deadline_s:
                     print(f"lidarloc echo: nothing on {args.keyexpr}", file=sys.stderr)
                     return 1
+                stop.wait(POLL_S)
                 continue
-            print(line, flush=True)
+            print(line_of(sample), flush=True)
             printed += 1
         sub.undeclare()  # type: ignore[no-untyped-call]
     except BrokenPipeError:
