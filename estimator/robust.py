@@ -4,6 +4,10 @@ Per scan: predict with constant velocity, deskew, extract lines and corners, mat
 with the keyframe (RANSAC-checked), start from their closed-form fit, refine by Gauss-Newton
 point-to-line against the keyframe's TLS lines with the corners and the prediction as extra
 terms, then read an honest covariance off the information matrix.
+
+Poses are `Pose2` throughout; the Gauss-Newton state is an (x, y, θ) array inside the
+registration only (`_solver` converts at that boundary, losslessly), and the lever-scaled
+linear algebra of `_constrained` and `_disagrees` works on component differences.
 """
 
 from __future__ import annotations
@@ -11,6 +15,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -30,10 +35,13 @@ from estimator.matching import consistent_pairs, match_corners, rotation_from_li
 from estimator.motion import ConstantVelocity
 from estimator.odometry import OdometryTrack
 from estimator.params import RobustParams
-from estimator.registration import CornerTerms, Registration, register
+from estimator.registration import CornerTerms, register
 from estimator.scan import MAX_PLAUSIBLE_RANGE_M, FloatArray, Scan
 from estimator.solve import weighted_kabsch
 from estimator.types import Corner, Pose2, PoseEstimate
+
+# (vx m/s, vy m/s, ω rad/s) in the laser frame, as the motion model and the deskew take it.
+Velocity = tuple[float, float, float]
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -62,9 +70,9 @@ class Prediction:
             increment since the keyframe carries every scan's error since then; its last step
             only one).
         motion: the predicted motion since the last scan, in the last laser frame.
-        x_kf: the predicted pose in the keyframe's frame (None before the first keyframe).
-        info: (3, 3) information of `x_kf` as a term of the registration.
-        cov: (3, 3) covariance of `x_kf`: what the pose falls back on where the scan sees
+        rel: the predicted pose in the keyframe's frame (None before the first keyframe).
+        info: (3, 3) information of `rel` as a term of the registration.
+        cov: (3, 3) covariance of `rel`: what the pose falls back on where the scan sees
             nothing (a corridor's axis) or is rejected.
         odometry: the prediction is the wheel odometry's (else constant velocity).
     """
@@ -72,10 +80,54 @@ class Prediction:
     pose: Pose2
     start: Pose2
     motion: Pose2
-    x_kf: FloatArray | None
+    rel: Pose2 | None
     info: FloatArray
     cov: FloatArray
     odometry: bool
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class Fit:
+    """One registration against the keyframe, in the estimator's terms.
+
+    Attributes:
+        rel: the current laser frame in the keyframe's.
+        info_geometry: (3, 3) information from points and corners only (no prediction).
+        residual_m: Cauchy-weighted RMS point-to-line residual at the solution.
+        matched: points associated at the last iteration.
+        support: Σ of the points' Cauchy weights at the last iteration (a soft inlier count):
+            the score by which fits from different starts are compared.
+        queried: the number of query points.
+    """
+
+    rel: Pose2
+    info_geometry: FloatArray
+    residual_m: float
+    matched: int
+    support: float
+    queried: int
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class Solution:
+    """What the scan says its pose in the keyframe's frame is, as it will be taken.
+
+    Attributes:
+        fit: the registration it comes from.
+        eig: the eigen decomposition of `fit`'s geometric information (lever-scaled).
+        rel: the pose in the keyframe's frame, with what the scan cannot see taken from the
+            prediction (or the prediction alone, `rejected`).
+        cov: (3, 3) covariance of `rel`.
+        degenerate: some direction was unseen by the geometry.
+        rejected: the lidar was not believed for this scan: the prediction carries the pose.
+    """
+
+    fit: Fit
+    eig: tuple[FloatArray, FloatArray]
+    rel: Pose2
+    cov: FloatArray
+    degenerate: bool
+    rejected: bool = False
 
 
 class RobustEstimator:
@@ -143,115 +195,53 @@ class RobustEstimator:
 
     def _update(self, scan: Scan, odometry: OdometryTrack | None) -> PoseEstimate:
         """`update`, the steps in order, untimed."""
-        prm = self.params
+        min_points = self.params.min_points
         last_stamp_ns, self._stamp_ns = self._stamp_ns, scan.stamp_ns
         pred = self._predict(scan.stamp_ns, last_stamp_ns, odometry)
-        # Preprocess: the valid points, deskewed into the frame at the stamp.
         raw, angles, tau, spacing = self._points(scan)
-        if raw.shape[0] < prm.min_points:
+        if raw.shape[0] < min_points:
             return self._coast(scan, pred)
-        beam_motion = (
-            odometry.laser_motion_during(scan.stamp_ns, tau)
-            if pred.odometry and odometry is not None and tau is not None
-            else None
-        )
-        # The deskew's velocity: the wheels' over this very sweep where they cover it (fitted
-        # to their motion at the beams' times: each beam's own interpolated pose would bend
-        # every scan with the samples' random walk), at the scale the lidar measures them at;
-        # else the constant velocity.
-        velocity = (
-            self._motion.velocity
-            if beam_motion is None or tau is None
-            else _mean_velocity(beam_motion * self._odometry_scale, tau)
-        )
-        # Extract lines and corners.
-        feats = extract(
-            raw if tau is None else deskew(raw, tau, velocity),
-            angles,
-            spacing,
-            prm.segments,
-            prm.corners,
-            prm.range_sigma_m,
-        )
-        if not _usable(feats, prm.min_points):
+        velocity, measured = self._sweep_velocity(scan.stamp_ns, tau, pred, odometry)
+        feats = self._features(raw, angles, tau, spacing, velocity)
+        if not _usable(feats, min_points):
             return self._coast(scan, pred)
         kf = self._keyframe
-        if kf is None or pred.x_kf is None:
-            self._new_keyframe(pred.pose, feats, scan.stamp_ns, self._cov)
-            return self._accept(scan, pred, pred.pose, np.zeros((3, 3)), feats, None, 0.0)
-        x_pred = pred.x_kf
-        # Match corners with the keyframe's, keeping the rigidly consistent set.
-        x_start = _vec(kf.pose.between(pred.start))
-        pairs = self._match_corners(feats, kf, x_start)
-        # Starts: the prediction turned by the walls' vote; the prediction; still; the corners.
-        starts = self._starts(feats, kf, x_start, pred.motion, pairs)
-        # Refine on the points against the keyframe's lines; the best-supported start wins.
-        reg = self._register(feats.xy, kf, starts, pred, pairs)
-        redeskewed = False
-        if beam_motion is None and tau is not None and reg.matched >= prm.min_points:
-            # Deskew again with the velocity this scan itself implies and refine at the narrow
-            # gate: deskewing with the last scan's velocity alone feeds its error back and
-            # oscillates.
-            implied = self._motion.implied_velocity(
-                self._pose.between(kf.pose.compose(_pose(reg.x))), scan.stamp_ns
-            )
-            if _bend_m(velocity, implied, float(np.abs(tau).max())) > prm.range_sigma_m:
-                velocity, redeskewed = implied, True
-                reg = self._register(deskew(raw, tau, velocity), kf, [reg.x], pred, pairs, 2)
-        if reg.matched < prm.min_points or not np.all(np.isfinite(reg.info_geometry)):
-            # Lost: re-anchor on this scan at the predicted pose, so that tracking resumes.
-            self._new_keyframe(pred.pose, feats, scan.stamp_ns, self._pose_cov(kf, pred))
-            return self._coast(scan, pred, keyframe_made=True)
-        # What the scan saw: the solve, with directions it cannot see from the prediction alone.
-        eig = eigen(reg.info_geometry)
-        x, cov_rel, degenerate = self._constrained(reg, eig, pred)
-        rejected = self._implausible(x, kf, scan.stamp_ns)
-        if not rejected and pred.odometry and self._disagrees(reg, eig, x, pred):
-            # The lidar and the wheels disagree: settle it (see `_settle`).
-            settled = self._settle(feats.xy, kf, reg, pred, pairs)
-            if settled is None:
-                rejected = True
-            else:
-                reg = settled
-                x, cov_rel, degenerate = self._constrained(reg, eigen(reg.info_geometry), pred)
-        if rejected:
-            # The odometry (or, alone, the prediction) carries the pose for this scan.
-            x, cov_rel = x_pred, pred.cov
-        rel = _pose(x)
-        pose = kf.pose.compose(rel)
-        self._rel_cov = cov_rel
-        cov = self._compose_cov(kf, rel, cov_rel)
-        # Renew the keyframe after enough motion or too little overlap.
-        full_turn = spacing * len(scan) >= FULL_TURN_SHARE * math.tau
-        if needs_new_keyframe(rel, reg.matched / reg.queried, prm.keyframes, full_turn=full_turn):
-            # A keyframe keeps the scan as deskewed by its own velocity.
-            kf_feats = (
-                refit(feats, deskew(raw, tau, velocity), prm.corners, prm.range_sigma_m)
-                if redeskewed and tau is not None
-                else feats
-            )
-            self._new_keyframe(pose, kf_feats, scan.stamp_ns, cov)
-        matched = np.zeros(len(feats.corners), dtype=bool)
-        if not rejected:
-            matched[pairs.cur] = True
+        if kf is None or pred.rel is None:
+            return self._first_scan(scan, pred, feats)
+        start = kf.pose.between(pred.start)
+        pairs = self._match_corners(feats, kf, start)
+        starts = self._starts(feats, kf, start, pred.motion, pairs)
+        fit = self._register(feats.xy, kf, starts, pred, pairs)
+        # (A velocity the wheels measured stands; a guessed one the scan may correct.)
+        redeskewed = None if measured else self._redeskew(raw, tau, velocity, fit, kf, pred, pairs)
+        if redeskewed is not None:
+            fit, velocity = redeskewed
+        if _lost(fit, min_points):
+            return self._reanchor(scan, pred, feats, kf)
+        sol = self._constrained(fit, eigen(fit.info_geometry), pred)
+        sol = self._vetted(sol, kf, pred, feats.xy, pairs)
+        pose, cov = self._in_odom(kf, sol)
+        kf_velocity = velocity if redeskewed is not None else None
+        self._renew_keyframe(scan, spacing, sol, pose, cov, feats, raw, tau, kf_velocity)
         return self._accept(
             scan,
             pred,
             pose,
             cov,
             feats,
-            matched,
-            reg.residual_m,
-            degenerate=degenerate,
-            rejected=rejected,
+            None if sol.rejected else pairs.cur,
+            sol.fit.residual_m,
+            degenerate=sol.degenerate,
+            rejected=sol.rejected,
         )
 
-    # --- prediction, constraints, checks -----------------------------------------------------
+    # --- the steps of `_update`, in order ----------------------------------------------------
 
     def _predict(
         self, stamp_ns: int, last_stamp_ns: int | None, odometry: OdometryTrack | None
     ) -> Prediction:
-        """The wheel odometry's motion where it covers the scan, else constant velocity."""
+        """The wheel odometry's motion where it covers the scan, else constant velocity: the
+        registration's start, its prior term, and what the pose falls back on."""
         kf = self._keyframe
         if odometry is not None and last_stamp_ns is not None:
             # Since the keyframe directly, when the track reaches back to it: the increment
@@ -262,272 +252,19 @@ class RobustEstimator:
                 cov = odometry.covariance(x_odo)
                 start = self._pose.compose(step)
                 return Prediction(
-                    kf.pose.compose(x_odo), start, step, _vec(x_odo), _inverse3(cov), cov, True
+                    kf.pose.compose(x_odo), start, step, x_odo, _inverse3(cov), cov, True
                 )
             if step is not None:
                 pose = self._pose.compose(step)
                 cov = self._rel_cov + odometry.covariance(step)
-                x_kf = _vec(kf.pose.between(pose)) if kf is not None else None
-                return Prediction(pose, pose, step, x_kf, _inverse3(cov), cov, True)
+                rel = kf.pose.between(pose) if kf is not None else None
+                return Prediction(pose, pose, step, rel, _inverse3(cov), cov, True)
         motion = self._motion.predict(stamp_ns)
         pose = self._pose.compose(motion)
-        x_kf = _vec(kf.pose.between(pose)) if kf is not None else None
+        rel = kf.pose.between(pose) if kf is not None else None
         return Prediction(
-            pose, pose, motion, x_kf, self._prior_info, self._rel_cov + self._prior_cov, False
+            pose, pose, motion, rel, self._prior_info, self._rel_cov + self._prior_cov, False
         )
-
-    def _constrained(
-        self, reg: Registration, eig: tuple[FloatArray, FloatArray], pred: Prediction
-    ) -> tuple[FloatArray, FloatArray, bool]:
-        """The registered pose with what the scan cannot see taken from the prediction alone,
-        its covariance, and whether any direction was unseen.
-
-        In a direction the geometry does not constrain (a corridor's axis, a lone wall) the
-        solve's answer is noise plus the prediction's pull; taking the prediction there, and not
-        feeding the registration back into the velocity along it, is what keeps a featureless
-        aisle from accelerating the estimate.
-        """
-        prm = self.params
-        cv, mo = prm.covariance, prm.motion
-        assert pred.x_kf is not None
-        noise = max(reg.residual_m / prm.range_sigma_m, 1.0)
-        lam, vec = eig
-        # The solve's step off the prediction, lever-scaled.
-        d = _to_scaled(reg.x - pred.x_kf)
-        d[2] = math.remainder(float(d[2]), math.tau)
-        degenerate = False
-        weak, ratio = weak_directions(lam, vec, cv.weak_ratio)
-        if weak.shape[1]:
-            degenerate = bool(np.any(ratio <= cv.degenerate_ratio))
-            # Weakly seen directions: unseen below `unseen_ratio`, and so is a step along them
-            # off the predicted path by more than the robot's acceleration allows (a few wall
-            # ends pulling a corridor's axis into a wrong minimum).
-            dt = self._motion.period_s(self._stamp_ns or 0) or 0.1
-            limit = mo.max_accel_mps2 * dt * dt + 10.0 * prm.range_sigma_m
-            weak = weak[:, (ratio <= cv.unseen_ratio) | (np.abs(weak.T @ d) > limit)]
-        x = reg.x
-        if weak.shape[1]:
-            # x = x_pred + (I − W Wᵀ)(x − x_pred) in the lever-scaled coordinates.
-            x = pred.x_kf + _from_scaled(d - weak @ (weak.T @ d))
-        if not weak.shape[1]:
-            self._unseen_since_ns = None
-        # The fused covariance: the scan's information (at its measured noise) and the
-        # prediction's, where the prediction is a measurement (the odometry) ...
-        info = reg.info_geometry / (noise * noise)
-        if pred.odometry:
-            cov = _inverse3(info + pred.info)
-        else:
-            cov, _ = covariance_from_eigen(
-                lam, vec, noise, cv.degenerate_ratio, cv.degenerate_sigma_m
-            )
-            if weak.shape[1]:
-                # ... and, alone, the constant velocity's uncertainty where unseen: its
-                # velocity may be off by anything the robot can do, so the position's σ grows
-                # in proportion to the time it has been unseen (not its square root).
-                unseen = _unscaled_projector(weak)
-                seen = np.eye(3) - unseen
-                if self._unseen_since_ns is None:
-                    self._unseen_since_ns = self._keyframe_stamp_ns()
-                t_s = max(((self._stamp_ns or 0) - self._unseen_since_ns) * 1e-9, 0.0)
-                sigma_v, sigma_w = 0.5 * mo.max_speed_mps * t_s, 0.5 * mo.max_yaw_rate_rps * t_s
-                grown = pred.cov + np.diag([sigma_v**2, sigma_v**2, sigma_w**2])
-                cov = seen @ cov @ seen.T + unseen @ grown @ unseen.T
-        # What the information cannot know: errors shared by all the points (a deskew off by the
-        # velocity's error, a line fitted to a bent wall), in proportion to the motion.
-        d_m, a_rad = math.hypot(float(x[0]), float(x[1])), abs(float(x[2]))
-        s_m = cv.model_sigma_m + cv.model_sigma_per_m * d_m
-        s_rad = cv.model_sigma_rad + cv.model_sigma_per_rad * a_rad
-        cov = 0.5 * (cov + cov.T)
-        cov[0, 0] += s_m * s_m
-        cov[1, 1] += s_m * s_m
-        cov[2, 2] += s_rad * s_rad
-        return x, cov, degenerate
-
-    def _disagrees(
-        self,
-        reg: Registration,
-        eig: tuple[FloatArray, FloatArray],
-        x: FloatArray,
-        pred: Prediction,
-    ) -> bool:
-        """Whether the lidar's own answer and the odometry differ beyond both uncertainties
-        (χ² of their difference over the directions the scan sees)."""
-        prm = self.params
-        assert pred.x_kf is not None
-        lam, vec = eig
-        seen = lam > max(float(lam[-1]), 1e-12) * prm.covariance.degenerate_ratio
-        v, lam_s = vec[:, seen], lam[seen]  # the seen directions, lever-scaled
-        noise = max(reg.residual_m / prm.range_sigma_m, 1.0)
-        e = x - pred.x_kf
-        e[2] = math.remainder(float(e[2]), math.tau)
-        # In the seen directions u = Vᵀ S⁻¹ (S: the lever scaling), H is diag(λ): the lidar-only
-        # optimum lies H⁻¹ P e beyond the fused one (H (x − x_lidar) = −P (x − x_pred)).
-        scale = LEVER_SCALE
-        p_u = pred.info / scale[:, None] / scale[None, :]  # P in the scaled coordinates
-        e_u = e * scale
-        d = v.T @ e_u + (v.T @ (p_u @ e_u)) / lam_s
-        cov_u = pred.cov * scale[:, None] * scale[None, :]
-        s_k = np.diag(noise * noise / lam_s) + v.T @ cov_u @ v
-        chi2 = float(d @ np.linalg.solve(s_k, d))
-        return chi2 > prm.motion.odometry_gate_chi2
-
-    def _settle(
-        self,
-        xy: FloatArray,
-        kf: Keyframe,
-        reg: Registration,
-        pred: Prediction,
-        pairs: CornerPairs,
-    ) -> Registration | None:
-        """The registration to keep where the lidar's answer and the wheels' disagree, or None
-        to let the odometry carry the pose.
-
-        An aliased scene (rack uprights at a fixed pitch) or a wrong minimum has another answer
-        that fits the scan about as well: registered from the odometry's pose, if that one
-        agrees with the wheels and is supported nearly as well, it is the one. Where the scan
-        matched the keyframe well and nothing near the odometry fits as well, the wheels slipped
-        (or the robot was pushed) and the lidar is kept. Where it matched poorly (a person
-        filling the view, a scene changed), neither answer is known: the odometry carries.
-        """
-        prm = self.params
-        assert pred.x_kf is not None
-        alt = self._register(xy, kf, [pred.x_kf], pred, pairs, prm.registration.iterations)
-        if (
-            alt.matched >= prm.min_points
-            and alt.support >= prm.motion.alternative_support * reg.support
-            and not self._disagrees(alt, eigen(alt.info_geometry), alt.x, pred)
-        ):
-            return alt
-        if reg.matched >= prm.keyframes.min_overlap * reg.queried:
-            # The wheels are wrong here: the lidar's own answer, without their pull.
-            alone = dataclasses.replace(
-                pred, info=self._prior_info, cov=self._prior_cov, odometry=False
-            )
-            return self._register(xy, kf, [reg.x], alone, pairs, 2)
-        return None
-
-    def _implausible(self, x: FloatArray, kf: Keyframe, stamp_ns: int) -> bool:
-        """Whether the pose `x` (keyframe frame) means a motion since the last scan faster
-        than the robot can move."""
-        prm = self.params
-        dt = self._motion.period_s(stamp_ns)
-        if dt is None:
-            return False
-        step = self._pose.between(kf.pose.compose(_pose(x)))
-        # A margin for the registration's own noise (a still robot's pose jitters).
-        mo = prm.motion
-        return (
-            math.hypot(step.x_m, step.y_m) > mo.max_speed_mps * dt + 5.0 * prm.range_sigma_m
-            or abs(step.theta_rad) > mo.max_yaw_rate_rps * dt + prm.matching.rotation_sigma_rad
-        )
-
-    def _learn_odometry_scale(self, lidar: Pose2, wheels: Pose2) -> None:
-        """Track the ratio of the lidar's step to the wheels' (slowly, where both moved)."""
-        dist = math.hypot(wheels.x_m, wheels.y_m)
-        if dist > 0.02:
-            ratio = min(max(math.hypot(lidar.x_m, lidar.y_m) / dist, 0.8), 1.25)
-            self._odometry_scale[:2] += ODOMETRY_SCALE_RATE * (ratio - self._odometry_scale[0])
-        if abs(wheels.theta_rad) > math.radians(0.5):
-            ratio = min(max(lidar.theta_rad / wheels.theta_rad, 0.8), 1.25)
-            self._odometry_scale[2] += ODOMETRY_SCALE_RATE * (ratio - self._odometry_scale[2])
-
-    def _keyframe_stamp_ns(self) -> int:
-        return self._keyframe.stamp_ns if self._keyframe is not None else self._stamp_ns or 0
-
-    def _pose_cov(self, kf: Keyframe, pred: Prediction) -> FloatArray:
-        """The covariance of the predicted pose in odom."""
-        if pred.x_kf is None:
-            return self._cov
-        return self._compose_cov(kf, _pose(pred.x_kf), pred.cov)
-
-    def _compose_cov(self, kf: Keyframe, rel: Pose2, cov_rel: FloatArray) -> FloatArray:
-        """Covariance in odom of kf.pose ∘ rel: the keyframe's, carried by the lever of `rel`,
-        plus that of `rel` turned into odom axes."""
-        c, s = math.cos(kf.pose.theta_rad), math.sin(kf.pose.theta_rad)
-        tx, ty = c * rel.x_m - s * rel.y_m, s * rel.x_m + c * rel.y_m
-        j = np.array([[1.0, 0.0, -ty], [0.0, 1.0, tx], [0.0, 0.0, 1.0]])
-        cov = j @ self._kf_cov @ j.T + rotate_covariance(cov_rel, kf.pose.theta_rad)
-        return np.asarray(0.5 * (cov + cov.T))
-
-    def _new_keyframe(self, pose: Pose2, feats: Features, stamp_ns: int, cov: FloatArray) -> None:
-        self._keyframe = Keyframe(pose, feats, stamp_ns, self.params.segments)
-        self._kf_cov = cov
-        self._rel_cov = np.zeros((3, 3))
-
-    # --- steps -------------------------------------------------------------------------------
-
-    def _match_corners(self, feats: Features, kf: Keyframe, x: FloatArray) -> CornerPairs:
-        """Gated nearest-neighbour corner matches around `x`, RANSAC-checked."""
-        mp = self.params.matching
-        cur, ref = feats.corners, kf.features.corners
-        ci, ri = match_corners(cur, ref, x, mp.corner_gate_m, mp.corner_angle_gate_rad)
-        inl = consistent_pairs(cur.xy[ci], ref.xy[ri], mp.corner_inlier_m)
-        ci, ri = ci[inl], ri[inl]
-        return CornerPairs(
-            ci, cur.xy[ci], ref.xy[ri], _pair_information(feats, kf.features, ci, ri, float(x[2]))
-        )
-
-    def _starts(
-        self, feats: Features, kf: Keyframe, x_pred: FloatArray, motion: Pose2, pairs: CornerPairs
-    ) -> list[FloatArray]:
-        """Initial guesses for the registration, the most likely first."""
-        mp = self.params.matching
-        x_vote = self._voted(feats, kf, x_pred)
-        starts = [x_vote]
-        if abs(x_vote[2] - x_pred[2]) > mp.rotation_sigma_rad:
-            starts.append(x_pred)
-        if abs(motion.theta_rad) > 0.5 * mp.rotation_window_rad:
-            # A fast turn may have stopped (the vote's window around the prediction would then
-            # miss it): also start from standing still.
-            starts.append(self._voted(feats, kf, _vec(kf.pose.between(self._pose))))
-        if pairs.cur.size >= 2:
-            weight = np.trace(pairs.info, axis1=1, axis2=2)
-            x_c = weighted_kabsch(pairs.src, pairs.dst, weight)
-            gate_m = self.params.registration.gate_m
-            if _close(x_c, x_pred, mp.corner_gate_m, mp.rotation_window_rad) and not any(
-                _close(x_c, x, gate_m[1], mp.rotation_sigma_rad) for x in starts
-            ):
-                starts.append(x_c)
-        return starts
-
-    def _register(
-        self,
-        xy: FloatArray,
-        kf: Keyframe,
-        starts: list[FloatArray],
-        pred: Prediction,
-        pairs: CornerPairs,
-        last_iterations: int = 0,
-    ) -> Registration:
-        """Point-to-line registration of the points `xy` from each start's first (wide-gate)
-        iterations; the best-supported one continues to the end of the schedule. With
-        `last_iterations`, only that many of the narrowest iterations run (a refinement)."""
-        prm = self.params
-        rp = prm.registration
-        assert pred.x_kf is not None
-        x_pred, prior = pred.x_kf, pred.info
-        # Dense scans are thinned on the query side (the reference keeps every point).
-        query = xy[:: -(-xy.shape[0] // rp.max_query_points)]
-        corners = CornerTerms(pairs.src, pairs.dst, pairs.info)
-
-        def run(x0: FloatArray, iterations: range) -> Registration:
-            return register(
-                query, kf.index, x0, x_pred, prior, corners, rp, prm.range_sigma_m, iterations
-            )
-
-        if last_iterations:
-            return run(starts[0], range(rp.iterations - last_iterations, rp.iterations))
-        full = range(rp.iterations)
-        reg = run(starts[0], full)
-        if len(starts) == 1 or reg.matched >= rp.good_overlap * reg.queried:
-            return reg
-        # The likeliest start did not explain the scan well: try the others too.
-        wide = range(rp.multistart_iterations)
-        x_start = max((run(x, wide) for x in starts[1:]), key=lambda r: r.support).x
-        other = run(x_start, full)
-        return other if other.support > reg.support else reg
-
-    # --- steps -------------------------------------------------------------------------------
 
     def _points(self, scan: Scan) -> tuple[FloatArray, FloatArray, FloatArray | None, float]:
         """Valid, finite, in-range points (laser frame, each in its own beam's sensor frame),
@@ -553,12 +290,306 @@ class RobustEstimator:
         # case.)
         return xy, a, tau, float(spacing)
 
-    def _voted(self, feats: Features, kf: Keyframe, x: FloatArray) -> FloatArray:
-        """`x` with its rotation replaced by the walls' vote around it."""
+    def _sweep_velocity(
+        self,
+        stamp_ns: int,
+        tau: FloatArray | None,
+        pred: Prediction,
+        odometry: OdometryTrack | None,
+    ) -> tuple[Velocity, bool]:
+        """The velocity to deskew the sweep with, and whether it was measured (the wheels').
+
+        The wheels' over this very sweep where they cover it, fitted to their motion at the
+        beams' times (each beam's own interpolated pose would bend every scan with the
+        samples' random walk), at the scale the lidar measures them at: a measurement, which
+        the scan's own registration must not overrule (`_redeskew`). Else the constant
+        velocity, a guess the scan may correct.
+        """
+        beam_motion = (
+            odometry.laser_motion_during(stamp_ns, tau)
+            if pred.odometry and odometry is not None and tau is not None
+            else None
+        )
+        if beam_motion is None or tau is None:
+            return self._motion.velocity, False
+        return _mean_velocity(beam_motion * self._odometry_scale, tau), True
+
+    def _features(
+        self,
+        raw: FloatArray,
+        angles: FloatArray,
+        tau: FloatArray | None,
+        spacing: float,
+        velocity: Velocity,
+    ) -> Features:
+        """Lines and corners of the points as they were at the stamp: a sweep taken while
+        moving bends walls, and bent walls break into short lines and false corners."""
         prm = self.params
-        out = x.copy()
-        out[2] = rotation_from_lines(feats.lines, kf.features.lines, float(x[2]), prm.matching)
-        return out
+        return extract(
+            raw if tau is None else deskew(raw, tau, velocity),
+            angles,
+            spacing,
+            prm.segments,
+            prm.corners,
+            prm.range_sigma_m,
+        )
+
+    def _first_scan(self, scan: Scan, pred: Prediction, feats: Features) -> PoseEstimate:
+        """The first usable scan (or the first after a reset) has nothing to register against:
+        it becomes the keyframe at the predicted pose, and the pose is taken as it is."""
+        self._new_keyframe(pred.pose, feats, scan.stamp_ns, self._cov)
+        return self._accept(scan, pred, pred.pose, np.zeros((3, 3)), feats, None, 0.0)
+
+    def _match_corners(self, feats: Features, kf: Keyframe, start: Pose2) -> CornerPairs:
+        """Gated nearest-neighbour corner matches around `start`, RANSAC-checked: corners are
+        few and distinct, so they anchor the registration where points alone are ambiguous,
+        but only as a rigidly consistent set (one wrong match would pull the whole solve)."""
+        mp = self.params.matching
+        cur, ref = feats.corners, kf.features.corners
+        ci, ri = match_corners(cur, ref, _vec(start), mp.corner_gate_m, mp.corner_angle_gate_rad)
+        inl = consistent_pairs(cur.xy[ci], ref.xy[ri], mp.corner_inlier_m)
+        ci, ri = ci[inl], ri[inl]
+        return CornerPairs(
+            ci,
+            cur.xy[ci],
+            ref.xy[ri],
+            _pair_information(feats, kf.features, ci, ri, start.theta_rad),
+        )
+
+    def _starts(
+        self, feats: Features, kf: Keyframe, start: Pose2, motion: Pose2, pairs: CornerPairs
+    ) -> list[Pose2]:
+        """Initial guesses for the registration, the most likely first: the point-to-line
+        basin is a few degrees wide, so the prediction turned by the walls' vote leads, and
+        the prediction itself, standing still and the corners' fit cover where it is wrong."""
+        mp = self.params.matching
+        vote = self._voted(feats, kf, start)
+        starts = [vote]
+        if abs(vote.theta_rad - start.theta_rad) > mp.rotation_sigma_rad:
+            starts.append(start)
+        if abs(motion.theta_rad) > 0.5 * mp.rotation_window_rad:
+            # A fast turn may have stopped (the vote's window around the prediction would then
+            # miss it): also start from standing still.
+            starts.append(self._voted(feats, kf, kf.pose.between(self._pose)))
+        if pairs.cur.size >= 2:
+            weight = np.trace(pairs.info, axis1=1, axis2=2)
+            corners = _pose(weighted_kabsch(pairs.src, pairs.dst, weight))
+            gate_m = self.params.registration.gate_m
+            if _close(corners, start, mp.corner_gate_m, mp.rotation_window_rad) and not any(
+                _close(corners, x, gate_m[1], mp.rotation_sigma_rad) for x in starts
+            ):
+                starts.append(corners)
+        return starts
+
+    def _register(
+        self,
+        xy: FloatArray,
+        kf: Keyframe,
+        starts: list[Pose2],
+        pred: Prediction,
+        pairs: CornerPairs,
+    ) -> Fit:
+        """Point-to-line registration of the points `xy` from the likeliest start; where it
+        does not explain the scan well, every other start runs the first (wide-gate)
+        iterations and the best-supported one continues to the end of the schedule: a wrong
+        start costs a few wide iterations, not a full solve, and the better fit wins."""
+        rp = self.params.registration
+        run = self._solver(xy, kf, pred, pairs)
+        full = range(rp.iterations)
+        fit = run(starts[0], full)
+        if len(starts) == 1 or fit.matched >= rp.good_overlap * fit.queried:
+            return fit
+        # The likeliest start did not explain the scan well: try the others too.
+        wide = range(rp.multistart_iterations)
+        best = max((run(x, wide) for x in starts[1:]), key=lambda f: f.support).rel
+        other = run(best, full)
+        return other if other.support > fit.support else fit
+
+    def _refine(
+        self,
+        xy: FloatArray,
+        kf: Keyframe,
+        start: Pose2,
+        pred: Prediction,
+        pairs: CornerPairs,
+        iterations: int,
+    ) -> Fit:
+        """The registration from one start already near the answer: only the last, narrowest
+        `iterations` of the schedule run (the wide ones would only re-open what is settled)."""
+        n = self.params.registration.iterations
+        return self._solver(xy, kf, pred, pairs)(start, range(n - iterations, n))
+
+    def _redeskew(
+        self,
+        raw: FloatArray,
+        tau: FloatArray | None,
+        velocity: Velocity,
+        fit: Fit,
+        kf: Keyframe,
+        pred: Prediction,
+        pairs: CornerPairs,
+    ) -> tuple[Fit, Velocity] | None:
+        """The registration after deskewing again with the velocity this scan itself implies,
+        and that velocity; None where that would not move a point by the range noise.
+
+        The constant velocity is the last scan's: deskewing with it alone feeds its error
+        back and oscillates. The registered pose gives this scan's own velocity; where it
+        bends the sweep visibly otherwise, the points are deskewed with it and refined at the
+        narrow gate. (A scan without beam times, or matched too poorly to say, is kept.)
+        """
+        prm = self.params
+        if tau is None or fit.matched < prm.min_points:
+            return None
+        assert self._stamp_ns is not None  # this scan's, set by `_update`
+        implied = self._motion.implied_velocity(
+            self._pose.between(kf.pose.compose(fit.rel)), self._stamp_ns
+        )
+        if not _bend_m(velocity, implied, float(np.abs(tau).max())) > prm.range_sigma_m:
+            return None
+        return self._refine(deskew(raw, tau, implied), kf, fit.rel, pred, pairs, 2), implied
+
+    def _reanchor(
+        self, scan: Scan, pred: Prediction, feats: Features, kf: Keyframe
+    ) -> PoseEstimate:
+        """Lost (the scan does not match the keyframe): re-anchor on this scan at the predicted
+        pose, so that tracking resumes from the next scan instead of failing against an old
+        view, and take the prediction for this one."""
+        self._new_keyframe(pred.pose, feats, scan.stamp_ns, self._pose_cov(kf, pred))
+        return self._coast(scan, pred, keyframe_made=True)
+
+    def _constrained(
+        self, fit: Fit, eig: tuple[FloatArray, FloatArray], pred: Prediction
+    ) -> Solution:
+        """The registered pose with what the scan cannot see taken from the prediction alone,
+        its covariance, and whether any direction was unseen.
+
+        In a direction the geometry does not constrain (a corridor's axis, a lone wall) the
+        solve's answer is noise plus the prediction's pull; taking the prediction there, and not
+        feeding the registration back into the velocity along it, is what keeps a featureless
+        aisle from accelerating the estimate.
+        """
+        prm = self.params
+        cv, mo = prm.covariance, prm.motion
+        assert pred.rel is not None
+        x_pred = _vec(pred.rel)
+        noise = max(fit.residual_m / prm.range_sigma_m, 1.0)
+        lam, vec = eig
+        # The solve's step off the prediction, lever-scaled.
+        d = _to_scaled(_vec(fit.rel) - x_pred)
+        d[2] = math.remainder(float(d[2]), math.tau)
+        degenerate = False
+        weak, ratio = weak_directions(lam, vec, cv.weak_ratio)
+        if weak.shape[1]:
+            degenerate = bool(np.any(ratio <= cv.degenerate_ratio))
+            # Weakly seen directions: unseen below `unseen_ratio`, and so is a step along them
+            # off the predicted path by more than the robot's acceleration allows (a few wall
+            # ends pulling a corridor's axis into a wrong minimum).
+            dt = self._motion.period_s(self._stamp_ns or 0) or 0.1
+            limit = mo.max_accel_mps2 * dt * dt + 10.0 * prm.range_sigma_m
+            weak = weak[:, (ratio <= cv.unseen_ratio) | (np.abs(weak.T @ d) > limit)]
+        rel = fit.rel
+        if weak.shape[1]:
+            # x = x_pred + (I − W Wᵀ)(x − x_pred) in the lever-scaled coordinates.
+            rel = _pose(x_pred + _from_scaled(d - weak @ (weak.T @ d)))
+        if not weak.shape[1]:
+            self._unseen_since_ns = None
+        # The fused covariance: the scan's information (at its measured noise) and the
+        # prediction's, where the prediction is a measurement (the odometry) ...
+        info = fit.info_geometry / (noise * noise)
+        if pred.odometry:
+            cov = _inverse3(info + pred.info)
+        else:
+            cov, _ = covariance_from_eigen(
+                lam, vec, noise, cv.degenerate_ratio, cv.degenerate_sigma_m
+            )
+            if weak.shape[1]:
+                # ... and, alone, the constant velocity's uncertainty where unseen: its
+                # velocity may be off by anything the robot can do, so the position's σ grows
+                # in proportion to the time it has been unseen (not its square root).
+                unseen = _unscaled_projector(weak)
+                seen = np.eye(3) - unseen
+                if self._unseen_since_ns is None:
+                    self._unseen_since_ns = self._keyframe_stamp_ns()
+                t_s = max(((self._stamp_ns or 0) - self._unseen_since_ns) * 1e-9, 0.0)
+                sigma_v, sigma_w = 0.5 * mo.max_speed_mps * t_s, 0.5 * mo.max_yaw_rate_rps * t_s
+                grown = pred.cov + np.diag([sigma_v**2, sigma_v**2, sigma_w**2])
+                cov = seen @ cov @ seen.T + unseen @ grown @ unseen.T
+        # What the information cannot know: errors shared by all the points (a deskew off by the
+        # velocity's error, a line fitted to a bent wall), in proportion to the motion.
+        d_m, a_rad = math.hypot(rel.x_m, rel.y_m), abs(rel.theta_rad)
+        s_m = cv.model_sigma_m + cv.model_sigma_per_m * d_m
+        s_rad = cv.model_sigma_rad + cv.model_sigma_per_rad * a_rad
+        cov = 0.5 * (cov + cov.T)
+        cov[0, 0] += s_m * s_m
+        cov[1, 1] += s_m * s_m
+        cov[2, 2] += s_rad * s_rad
+        return Solution(fit, eig, rel, cov, degenerate)
+
+    def _vetted(
+        self,
+        sol: Solution,
+        kf: Keyframe,
+        pred: Prediction,
+        xy: FloatArray,
+        pairs: CornerPairs,
+    ) -> Solution:
+        """`sol` checked against what the robot can do and, where the wheels are fused,
+        against them: a registration in a wrong minimum fits its scan well and is still wrong,
+        and only a second opinion tells. An implausible one is rejected, a disagreement with
+        the wheels settled (`_settle`) or rejected; rejected, the prediction carries the pose.
+        """
+        assert self._stamp_ns is not None  # this scan's, set by `_update`
+        rejected = self._implausible(sol.rel, kf, self._stamp_ns)
+        if not rejected and pred.odometry and self._disagrees(sol.fit, sol.eig, sol.rel, pred):
+            # The lidar and the wheels disagree: settle it (see `_settle`).
+            settled = self._settle(xy, kf, sol.fit, pred, pairs)
+            if settled is not None:
+                return self._constrained(settled, eigen(settled.info_geometry), pred)
+            rejected = True
+        if not rejected:
+            return sol
+        # The odometry (or, alone, the prediction) carries the pose for this scan.
+        assert pred.rel is not None
+        return dataclasses.replace(sol, rel=pred.rel, cov=pred.cov, rejected=True)
+
+    def _in_odom(self, kf: Keyframe, sol: Solution) -> tuple[Pose2, FloatArray]:
+        """The pose in odom and its covariance: the keyframe's carried by the lever of the
+        relative pose, plus the relative pose's own (kept for the next scan's prediction)."""
+        self._rel_cov = sol.cov
+        return kf.pose.compose(sol.rel), self._compose_cov(kf, sol.rel, sol.cov)
+
+    def _renew_keyframe(
+        self,
+        scan: Scan,
+        spacing: float,
+        sol: Solution,
+        pose: Pose2,
+        cov: FloatArray,
+        feats: Features,
+        raw: FloatArray,
+        tau: FloatArray | None,
+        redeskew_velocity: Velocity | None,
+    ) -> None:
+        """Make this scan the keyframe after enough motion or too little overlap: the shared
+        view shrinks with the distance, and errors compose once per keyframe, not per scan.
+
+        A keyframe is the reference of every scan until the next, so it keeps the scan as
+        deskewed by its own velocity (`redeskew_velocity`, where `_redeskew` found one): its
+        lines and corners are refitted to the points deskewed with it.
+        """
+        prm = self.params
+        fit = sol.fit
+        full_turn = spacing * len(scan) >= FULL_TURN_SHARE * math.tau
+        if not needs_new_keyframe(
+            sol.rel, fit.matched / fit.queried, prm.keyframes, full_turn=full_turn
+        ):
+            return
+        kf_feats = (
+            refit(feats, deskew(raw, tau, redeskew_velocity), prm.corners, prm.range_sigma_m)
+            if redeskew_velocity is not None and tau is not None
+            else feats
+        )
+        self._new_keyframe(pose, kf_feats, scan.stamp_ns, cov)
 
     def _accept(
         self,
@@ -573,7 +604,8 @@ class RobustEstimator:
         degenerate: bool = False,
         rejected: bool = False,
     ) -> PoseEstimate:
-        """Take `pose` as this scan's: move the motion model on and report."""
+        """Take `pose` as this scan's: move the motion model on and report (`matched`: the
+        indices of the corners matched with the keyframe's)."""
         if not (pose.is_finite() and np.all(np.isfinite(cov))):
             return self._coast(scan, pred)
         step = self._pose.between(pose)
@@ -584,7 +616,9 @@ class RobustEstimator:
         self._pose = pose
         self._cov = cov
         c = feats.corners
-        flags = matched if matched is not None else np.zeros(len(c), dtype=bool)
+        flags = np.zeros(len(c), dtype=bool)
+        if matched is not None:
+            flags[matched] = True
         # Python floats first (`tolist`): the same values, without a numpy scalar per number.
         corners = tuple(
             Corner(x, y, ang, f)
@@ -618,7 +652,7 @@ class RobustEstimator:
             # The odometry is a measurement: the pose follows it, as uncertain as it is.
             self._motion.update(self._pose.between(predicted), scan.stamp_ns)
             cov = self._pose_cov(kf, pred) if kf is not None and not keyframe_made else self._cov
-            if kf is not None and not keyframe_made and pred.x_kf is not None:
+            if kf is not None and not keyframe_made and pred.rel is not None:
                 self._rel_cov = pred.cov
         else:
             self._motion.coast(scan.stamp_ns)
@@ -643,6 +677,168 @@ class RobustEstimator:
             updated=False,
             odometry_fused=pred.odometry,
         )
+
+    # --- the registration boundary, checks, helpers ------------------------------------------
+
+    def _solver(
+        self, xy: FloatArray, kf: Keyframe, pred: Prediction, pairs: CornerPairs
+    ) -> Callable[[Pose2, range], Fit]:
+        """The registration of `xy` against `kf`, as a function of the start and the steps of
+        the gate schedule: the one place where poses become the Gauss-Newton state (an array,
+        which the kernels iterate on) and back, both ways exactly."""
+        prm = self.params
+        rp = prm.registration
+        assert pred.rel is not None
+        x_pred, prior = _vec(pred.rel), pred.info
+        # Dense scans are thinned on the query side (the reference keeps every point).
+        query = xy[:: -(-xy.shape[0] // rp.max_query_points)]
+        corners = CornerTerms(pairs.src, pairs.dst, pairs.info)
+
+        def run(start: Pose2, iterations: range) -> Fit:
+            reg = register(
+                query,
+                kf.index,
+                _vec(start),
+                x_pred,
+                prior,
+                corners,
+                rp,
+                prm.range_sigma_m,
+                iterations,
+            )
+            return Fit(
+                _pose(reg.x),
+                reg.info_geometry,
+                reg.residual_m,
+                reg.matched,
+                reg.support,
+                reg.queried,
+            )
+
+        return run
+
+    def _voted(self, feats: Features, kf: Keyframe, x: Pose2) -> Pose2:
+        """`x` with its rotation replaced by the walls' vote around it."""
+        prm = self.params
+        theta = rotation_from_lines(feats.lines, kf.features.lines, x.theta_rad, prm.matching)
+        return dataclasses.replace(x, theta_rad=theta)
+
+    def _disagrees(
+        self,
+        fit: Fit,
+        eig: tuple[FloatArray, FloatArray],
+        rel: Pose2,
+        pred: Prediction,
+    ) -> bool:
+        """Whether the lidar's own answer and the odometry differ beyond both uncertainties
+        (χ² of their difference over the directions the scan sees)."""
+        prm = self.params
+        assert pred.rel is not None
+        lam, vec = eig
+        seen = lam > max(float(lam[-1]), 1e-12) * prm.covariance.degenerate_ratio
+        v, lam_s = vec[:, seen], lam[seen]  # the seen directions, lever-scaled
+        noise = max(fit.residual_m / prm.range_sigma_m, 1.0)
+        e = _vec(rel) - _vec(pred.rel)
+        e[2] = math.remainder(float(e[2]), math.tau)
+        # In the seen directions u = Vᵀ S⁻¹ (S: the lever scaling), H is diag(λ): the lidar-only
+        # optimum lies H⁻¹ P e beyond the fused one (H (x − x_lidar) = −P (x − x_pred)).
+        scale = LEVER_SCALE
+        p_u = pred.info / scale[:, None] / scale[None, :]  # P in the scaled coordinates
+        e_u = e * scale
+        d = v.T @ e_u + (v.T @ (p_u @ e_u)) / lam_s
+        cov_u = pred.cov * scale[:, None] * scale[None, :]
+        s_k = np.diag(noise * noise / lam_s) + v.T @ cov_u @ v
+        chi2 = float(d @ np.linalg.solve(s_k, d))
+        return chi2 > prm.motion.odometry_gate_chi2
+
+    def _settle(
+        self,
+        xy: FloatArray,
+        kf: Keyframe,
+        fit: Fit,
+        pred: Prediction,
+        pairs: CornerPairs,
+    ) -> Fit | None:
+        """The registration to keep where the lidar's answer and the wheels' disagree, or None
+        to let the odometry carry the pose.
+
+        An aliased scene (rack uprights at a fixed pitch) or a wrong minimum has another answer
+        that fits the scan about as well: registered from the odometry's pose, if that one
+        agrees with the wheels and is supported nearly as well, it is the one. Where the scan
+        matched the keyframe well and nothing near the odometry fits as well, the wheels slipped
+        (or the robot was pushed) and the lidar is kept. Where it matched poorly (a person
+        filling the view, a scene changed), neither answer is known: the odometry carries.
+        """
+        prm = self.params
+        assert pred.rel is not None
+        alt = self._refine(xy, kf, pred.rel, pred, pairs, prm.registration.iterations)
+        if (
+            alt.matched >= prm.min_points
+            and alt.support >= prm.motion.alternative_support * fit.support
+            and not self._disagrees(alt, eigen(alt.info_geometry), alt.rel, pred)
+        ):
+            return alt
+        if fit.matched >= prm.keyframes.min_overlap * fit.queried:
+            # The wheels are wrong here: the lidar's own answer, without their pull.
+            alone = dataclasses.replace(
+                pred, info=self._prior_info, cov=self._prior_cov, odometry=False
+            )
+            return self._refine(xy, kf, fit.rel, alone, pairs, 2)
+        return None
+
+    def _implausible(self, rel: Pose2, kf: Keyframe, stamp_ns: int) -> bool:
+        """Whether the pose `rel` (keyframe frame) means a motion since the last scan faster
+        than the robot can move."""
+        prm = self.params
+        dt = self._motion.period_s(stamp_ns)
+        if dt is None:
+            return False
+        step = self._pose.between(kf.pose.compose(rel))
+        # A margin for the registration's own noise (a still robot's pose jitters).
+        mo = prm.motion
+        return (
+            math.hypot(step.x_m, step.y_m) > mo.max_speed_mps * dt + 5.0 * prm.range_sigma_m
+            or abs(step.theta_rad) > mo.max_yaw_rate_rps * dt + prm.matching.rotation_sigma_rad
+        )
+
+    def _learn_odometry_scale(self, lidar: Pose2, wheels: Pose2) -> None:
+        """Track the ratio of the lidar's step to the wheels' (slowly, where both moved)."""
+        dist = math.hypot(wheels.x_m, wheels.y_m)
+        if dist > 0.02:
+            ratio = min(max(math.hypot(lidar.x_m, lidar.y_m) / dist, 0.8), 1.25)
+            self._odometry_scale[:2] += ODOMETRY_SCALE_RATE * (ratio - self._odometry_scale[0])
+        if abs(wheels.theta_rad) > math.radians(0.5):
+            ratio = min(max(lidar.theta_rad / wheels.theta_rad, 0.8), 1.25)
+            self._odometry_scale[2] += ODOMETRY_SCALE_RATE * (ratio - self._odometry_scale[2])
+
+    def _keyframe_stamp_ns(self) -> int:
+        return self._keyframe.stamp_ns if self._keyframe is not None else self._stamp_ns or 0
+
+    def _pose_cov(self, kf: Keyframe, pred: Prediction) -> FloatArray:
+        """The covariance of the predicted pose in odom."""
+        if pred.rel is None:
+            return self._cov
+        return self._compose_cov(kf, pred.rel, pred.cov)
+
+    def _compose_cov(self, kf: Keyframe, rel: Pose2, cov_rel: FloatArray) -> FloatArray:
+        """Covariance in odom of kf.pose ∘ rel: the keyframe's, carried by the lever of `rel`,
+        plus that of `rel` turned into odom axes."""
+        c, s = math.cos(kf.pose.theta_rad), math.sin(kf.pose.theta_rad)
+        tx, ty = c * rel.x_m - s * rel.y_m, s * rel.x_m + c * rel.y_m
+        j = np.array([[1.0, 0.0, -ty], [0.0, 1.0, tx], [0.0, 0.0, 1.0]])
+        cov = j @ self._kf_cov @ j.T + rotate_covariance(cov_rel, kf.pose.theta_rad)
+        return np.asarray(0.5 * (cov + cov.T))
+
+    def _new_keyframe(self, pose: Pose2, feats: Features, stamp_ns: int, cov: FloatArray) -> None:
+        self._keyframe = Keyframe(pose, feats, stamp_ns, self.params.segments)
+        self._kf_cov = cov
+        self._rel_cov = np.zeros((3, 3))
+
+
+def _lost(fit: Fit, min_points: int) -> bool:
+    """Whether the registration failed: too few points matched, or its information is not a
+    number (a solve that diverged), so that nothing it says can be believed."""
+    return fit.matched < min_points or not np.all(np.isfinite(fit.info_geometry))
 
 
 def _usable(feats: Features, min_points: int) -> bool:
@@ -678,17 +874,21 @@ def _bend_m(a: tuple[float, float, float], b: tuple[float, float, float], tau_s:
 
 
 def _pose(x: FloatArray) -> Pose2:
+    """The pose of an (x, y, θ) array (the solver's state, a closed-form fit), as it is."""
     return Pose2(float(x[0]), float(x[1]), float(x[2]))
 
 
 def _vec(pose: Pose2) -> FloatArray:
+    """The (x, y, θ) array of a pose, for the array code (the solver, the corner matcher,
+    component differences in the lever-scaled algebra)."""
     return np.array([pose.x_m, pose.y_m, pose.theta_rad])
 
 
-def _close(a: FloatArray, b: FloatArray, dist_m: float, angle_rad: float) -> bool:
+def _close(a: Pose2, b: Pose2, dist_m: float, angle_rad: float) -> bool:
+    """Whether two poses lie within `dist_m` and `angle_rad` of each other (components)."""
     return bool(
-        math.hypot(a[0] - b[0], a[1] - b[1]) < dist_m
-        and abs(math.remainder(float(a[2] - b[2]), math.tau)) < angle_rad
+        math.hypot(a.x_m - b.x_m, a.y_m - b.y_m) < dist_m
+        and abs(math.remainder(a.theta_rad - b.theta_rad, math.tau)) < angle_rad
     )
 
 
