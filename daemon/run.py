@@ -9,7 +9,6 @@ on stderr), 1 if a thread died or the Zenoh session could not be opened.
 from __future__ import annotations
 
 import argparse
-import gc
 import signal
 import sys
 import threading
@@ -132,11 +131,6 @@ def _serve(config: Config) -> int:
             daemon = Daemon(config, device, stop, version(), estimator=estimator, clock=clock)
             if sys.stderr.isatty():  # a person at a terminal, not systemd's journal
                 print(watch_hint(config), file=sys.stderr)
-            # What is loaded now (numba, Zenoh, numpy: ~10⁵ objects) lives as long as the
-            # process: out of the collector's sight, a full collection, which stalls every
-            # thread, takes 0.01 ms instead of ~0.1 s.
-            gc.collect()
-            gc.freeze()
             code = daemon.serve()
             log.info("exit", code=code, signals=received)
             return code

@@ -13,6 +13,7 @@ once here and undeclared in reverse order before the session closes.
 from __future__ import annotations
 
 import faulthandler
+import gc
 import math
 import sys
 import threading
@@ -284,7 +285,7 @@ class Daemon:
         # so that a cold compile counts against systemd's start timeout, not its watchdog.
         ready = kernels.wait_prepared(0.0)
         if ready:
-            sdnotify.ready(self._status_line(state))
+            self._ready(state)
         log.info(
             "started",
             robot=self.config.robot.id,
@@ -304,7 +305,7 @@ class Daemon:
             now_s = time.monotonic()
             if not ready and kernels.wait_prepared(0.0):
                 ready = True
-                sdnotify.ready(self._status_line(state))
+                self._ready(state)
             if self.clock.check() is not None:  # logged there, once
                 next_status_s = now_s  # and in the next status, at once
             self._answer_waiting_set_poses(now_s)
@@ -342,6 +343,17 @@ class Daemon:
                 log.error("thread_died", threads=dead)
                 return 1
         return 0
+
+    def _ready(self, state: State) -> None:
+        """Everything is loaded: say READY, and freeze the heap.
+
+        What is loaded by now (numba and its kernels, Zenoh, numpy: ~10⁵ objects) lives as long
+        as the process. Out of the collector's sight, a full collection, which stalls every
+        thread, takes 0.01 ms instead of ~0.1 s.
+        """
+        gc.collect()
+        gc.freeze()
+        sdnotify.ready(self._status_line(state))
 
     def healthy(self, now_s: float) -> bool:
         """Reader and worker both made progress within `daemon.stall_s` (the watchdog rule)."""

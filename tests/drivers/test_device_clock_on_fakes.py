@@ -37,7 +37,7 @@ def _device_apart() -> Any:
     its own schedule, which a real sensor, with its own processor, never does. A shorter
     interval lets it send on time. And a full collection of the suite's heap (pytest, numba,
     every module a test imported) stalls every thread for ~0.1 s, which a daemon's heap,
-    frozen at start (`gc.freeze` in daemon/run.py), does not: freeze it here too."""
+    frozen once it is up (`gc.freeze` in daemon/service.py), does not: freeze it here too."""
     interval_s = sys.getswitchinterval()
     sys.setswitchinterval(1e-4)
     gc.collect()
