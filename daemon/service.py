@@ -135,6 +135,7 @@ class Daemon:
         self._publish_errors_lock = threading.Lock()
         self._publish_errors = 0
         self.stopping = False
+        self.loaded = False  # READY said: the kernels are in (until then the state is "starting")
         self._slot: LatestSlot[Scan] = LatestSlot()
         mount = config.lidar.mount
         mount_pose = Pose2(mount.x, mount.y, mount.yaw)
@@ -283,9 +284,8 @@ class Daemon:
         # The kernels may still be loading on their own thread (`lidarloc run` starts them while
         # the device and the session come up): READY, and the watchdog's pings, wait for them,
         # so that a cold compile counts against systemd's start timeout, not its watchdog.
-        ready = kernels.wait_prepared(0.0)
-        if ready:
-            self._ready(state)
+        if kernels.wait_prepared(0.0):
+            self._ready()
         log.info(
             "started",
             robot=self.config.robot.id,
@@ -303,9 +303,8 @@ class Daemon:
         next_link_check_s = time.monotonic()
         while not self.stop.wait(0.05):
             now_s = time.monotonic()
-            if not ready and kernels.wait_prepared(0.0):
-                ready = True
-                self._ready(state)
+            if not self.loaded and kernels.wait_prepared(0.0):
+                self._ready()
             if self.clock.check() is not None:  # logged there, once
                 next_status_s = now_s  # and in the next status, at once
             self._answer_waiting_set_poses(now_s)
@@ -332,7 +331,7 @@ class Daemon:
             if now_s >= next_status_s:
                 self._publish_status(state)
                 next_status_s = now_s + cfg.status_period_s
-            if ready and watchdog_s is not None and now_s >= next_ping_s:
+            if self.loaded and watchdog_s is not None and now_s >= next_ping_s:
                 if self.healthy(now_s):
                     sdnotify.watchdog()
                 next_ping_s = now_s + watchdog_s
@@ -344,7 +343,7 @@ class Daemon:
                 return 1
         return 0
 
-    def _ready(self, state: State) -> None:
+    def _ready(self) -> None:
         """Everything is loaded: say READY, and freeze the heap.
 
         What is loaded by now (numba and its kernels, Zenoh, numpy: ~10⁵ objects) lives as long
@@ -353,7 +352,8 @@ class Daemon:
         """
         gc.collect()
         gc.freeze()
-        sdnotify.ready(self._status_line(state))
+        self.loaded = True
+        sdnotify.ready(self._status_line(self.state()))
 
     def healthy(self, now_s: float) -> bool:
         """Reader and worker both made progress within `daemon.stall_s` (the watchdog rule)."""
@@ -371,6 +371,8 @@ class Daemon:
             return "stopping"
         if not self.reader.device_open:
             return "no_device"
+        if not self.loaded:
+            return "starting"  # the kernels still load (a cold compile): no pose yet
         now_s = time.monotonic()
         last_scan_s = self.reader.last_scan_s
         if last_scan_s is None:
