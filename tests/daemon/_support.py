@@ -16,7 +16,9 @@ from typing import Any
 import zenoh
 from support import CODEC, ROOT, DaemonProcess, client_session, poll, query
 
-from protocol import Message
+from drivers.fake import SimDevice
+from drivers.sim import SimScan
+from protocol import Message, Pose
 
 __all__ = [
     "CODEC",
@@ -27,6 +29,7 @@ __all__ = [
     "daemon_config",
     "poll",
     "query",
+    "scan_of",
     "zenoh_cli",
     "zenoh_cli_get",
 ]
@@ -112,3 +115,11 @@ def zenoh_cli_get(cli: str, endpoint: str, key: str, decoder: str) -> dict[str, 
     line = next(line for line in out.stdout.splitlines() if line.strip().startswith("{"))
     value: dict[str, Any] = json.loads(line)
     return value
+
+
+def scan_of(fake: SimDevice, pose: Pose) -> SimScan:
+    """The simulated revolution a pose was computed from, matched by its first-beam time."""
+    stamp_mono_s = pose.stamp_ns / 1e9 - (time.time() - time.monotonic())
+    best = min(list(fake.history), key=lambda s: abs(fake.wall_time(s.start_s) - stamp_mono_s))
+    assert abs(fake.wall_time(best.start_s) - stamp_mono_s) < 0.05, "no revolution matches"
+    return best

@@ -24,6 +24,7 @@ from _support import (
     daemon_config,
     poll,
     query,
+    scan_of,
     zenoh_cli,
     zenoh_cli_get,
 )
@@ -31,7 +32,6 @@ from support import free_port
 
 from daemon.service import SET_POSE_REPLY_S
 from drivers.fake import SimDevice, make_fake
-from drivers.sim import SimScan
 from estimator.types import Pose2
 from protocol import Corners, ErrorReply, Pose, SetPoseReply, Status, robot_keys
 
@@ -68,14 +68,6 @@ def rig(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Rig]:
         rc = daemon.stop()
         fake.stop()
         assert rc == 0, daemon.logs()[-3000:]
-
-
-def scan_of(fake: SimDevice, pose: Pose) -> SimScan:
-    """The simulated revolution a pose was computed from, matched by its first-beam time."""
-    stamp_mono_s = pose.stamp_ns / 1e9 - (time.time() - time.monotonic())
-    best = min(list(fake.history), key=lambda s: abs(fake.wall_time(s.start_s) - stamp_mono_s))
-    assert abs(fake.wall_time(best.start_s) - stamp_mono_s) < 0.05, "no revolution matches"
-    return best
 
 
 def as_pose2(pose: Pose) -> Pose2:

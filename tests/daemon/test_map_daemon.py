@@ -19,13 +19,12 @@ from pathlib import Path
 
 import pytest
 import zenoh
-from _support import Collector, DaemonProcess, client_session, daemon_config, poll, query
+from _support import Collector, DaemonProcess, client_session, daemon_config, poll, query, scan_of
 from support import ROOT, free_port
 
 from daemon.benchmarks.localise_bench import warehouse_map
 from drivers.fake.rplidar import FakeRplidar
 from drivers.sim import SENSORS, Simulator, default_trajectory, default_warehouse
-from drivers.sim.simulator import SimScan
 from maps import save_map
 from protocol import Pose, Status, robot_keys
 from protocol.messages import MapInfo
@@ -68,13 +67,6 @@ def rig(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Rig]:
         assert rc == 0, daemon.logs()[-3000:]
 
 
-def _scan_of(fake: FakeRplidar, pose: Pose) -> SimScan:
-    stamp_mono_s = pose.stamp_ns / 1e9 - (time.time() - time.monotonic())
-    best = min(list(fake.history), key=lambda s: abs(fake.wall_time(s.start_s) - stamp_mono_s))
-    assert abs(fake.wall_time(best.start_s) - stamp_mono_s) < 0.05, "no revolution matches"
-    return best
-
-
 def _localized(rig: Rig, since_s: float = 0.0) -> list[Pose]:
     return [
         p
@@ -89,7 +81,7 @@ def test_the_pose_is_in_the_map_frame_where_the_robot_is(rig: Rig) -> None:
     poll(lambda: len(_localized(rig)) >= 20, timeout_s=20.0)
     errors = []
     for pose in _localized(rig)[-20:]:
-        truth = _scan_of(rig.fake, pose).truth
+        truth = scan_of(rig.fake, pose).truth
         errors.append(math.hypot(pose.x - truth.x_m, pose.y - truth.y_m))
     print(f"map-frame error over 20 poses: mean {sum(errors) / 20:.4f} m, max {max(errors):.4f}")
     assert max(errors) < 0.08 and sum(errors) / len(errors) < 0.03
@@ -150,7 +142,7 @@ def test_a_wrong_set_pose_is_refused(rig: Rig) -> None:
     late = _localized(rig, since)
     assert len(late) >= 10
     for pose in late[-10:]:
-        truth = _scan_of(rig.fake, pose).truth
+        truth = scan_of(rig.fake, pose).truth
         assert math.hypot(pose.x - truth.x_m, pose.y - truth.y_m) < 0.08
     hints = [line for line in rig.daemon.logs().splitlines() if "set_pose_hint" in line]
     assert hints and all("refused" in line for line in hints)
