@@ -58,6 +58,7 @@ def run(args: argparse.Namespace) -> int:
     """`eval --map`: see the module doc."""
     import numpy as np
 
+    from daemon.eval import _MonotonicClock
     from drivers.carmen import LogError, iter_log, read_laser_offset, read_relations
     from estimator.mapping.localiser import LOCALIZED, STATES, Localiser, MapReference
     from estimator.metrics import RelationScore, score
@@ -121,7 +122,7 @@ def run(args: argparse.Namespace) -> int:
     estimator = RobustEstimator()
     localiser = Localiser(reference, initial=initial)
     track: OdometryTrack | None = None
-    last_ns: int | None = None
+    clock = _MonotonicClock()
     stamps: list[float] = []
     poses: list[tuple[float, float, float]] = []
     states: list[str] = []
@@ -139,10 +140,8 @@ def run(args: argparse.Namespace) -> int:
                 if track is None or track.mount != offset:
                     track = OdometryTrack(mount=offset)
                 # Stamps that step back or bunch (Intel) move on, as `eval` makes them.
-                stamp_ns = scan.stamp_ns if last_ns is None else max(scan.stamp_ns, last_ns + 1)
-                scan = dataclasses.replace(scan, stamp_ns=stamp_ns)
+                scan = dataclasses.replace(scan, stamp_ns=clock.tick(scan.stamp_ns))
                 track.add(scan.stamp_ns, item.odom_robot)
-            last_ns = scan.stamp_ns
             t0 = time.perf_counter()
             estimate = estimator.update(scan, track)
             estimator.finish()
