@@ -263,11 +263,10 @@ class Arrivals:
 
 
 def _percentile(values: list[float], q: float) -> float:
-    if not values:
-        return math.nan
-    ordered = sorted(values)
-    k = min(len(ordered) - 1, max(0, math.ceil(q / 100.0 * len(ordered)) - 1))
-    return ordered[k]
+    """The nearest-rank `q`th percentile (a value that occurred), NaN for none."""
+    import numpy as np
+
+    return float(np.percentile(values, q, method="inverted_cdf")) if values else math.nan
 
 
 class CliSubscriber:
