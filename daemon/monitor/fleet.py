@@ -22,6 +22,7 @@ from typing import Any
 
 import msgspec
 
+from estimator.types import Pose2
 from protocol.codec import non_finite_path
 from protocol.messages import Corners, Pose, Status
 
@@ -270,14 +271,8 @@ def _laser(pose: Pose | None, status: Status | None) -> Pose | None:
     known yet: the robot's own pose)."""
     if pose is None or status is None or status.laser_mount == (0.0, 0.0, 0.0):
         return pose
-    mx, my, myaw = status.laser_mount
-    c, s = math.cos(pose.theta), math.sin(pose.theta)
-    return msgspec.structs.replace(
-        pose,
-        x=pose.x + c * mx - s * my,
-        y=pose.y + s * mx + c * my,
-        theta=math.remainder(pose.theta + myaw, math.tau),
-    )
+    laser = Pose2(pose.x, pose.y, pose.theta).compose(Pose2(*status.laser_mount))
+    return msgspec.structs.replace(pose, x=laser.x_m, y=laser.y_m, theta=laser.theta_rad)
 
 
 def _corners_dict(corners: Corners | None, pose: Pose | None, exact: bool) -> dict[str, Any] | None:
