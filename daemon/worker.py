@@ -16,7 +16,6 @@ from collections import deque
 from collections.abc import Callable
 from typing import TYPE_CHECKING
 
-import msgspec
 import numpy as np
 
 from daemon.frames import MountTransform
@@ -182,13 +181,15 @@ class Worker:
             odometry.count(est.odometry_fused, est.lidar_rejected)
         odom_pose = None
         if self._localisation is not None:
-            odom_pose = self._messages(est, discontinuity, scan.seq)[0]
+            odom_pose = self._pose_message(est, discontinuity, scan.seq)  # for the odom key
             est = self._localisation.process(scan, est)
-        pose, corners = self._messages(est, discontinuity, scan.seq)
+        pose = self._pose_message(est, discontinuity, scan.seq)
         now_s = time.monotonic()
+        points: list[tuple[float, float]] = []
         if now_s >= self._points_due_s:
             self._points_due_s = now_s + self._points_period_s
-            corners = msgspec.structs.replace(corners, points=scan_points(scan))
+            points = scan_points(scan)
+        corners = self._corners_message(est, points)
         if self._localisation is not None:
             pose = self._localisation.map_pose(pose)
         self.latest_pose = pose
@@ -222,9 +223,7 @@ class Worker:
         self._estimator.reset(laser_pose)
         self._flag_next = True  # the next pose does not follow from the previous one
 
-    def _messages(
-        self, est: PoseEstimate, discontinuity: bool, scan_seq: int
-    ) -> tuple[Pose, Corners]:
+    def _pose_message(self, est: PoseEstimate, discontinuity: bool, scan_seq: int) -> Pose:
         robot = self._mount.robot_pose(est.pose)
         vx, vy, omega = self._mount.robot_velocity(est.velocity)
         cov = self._mount.robot_covariance(est.pose, np.asarray(est.covariance, dtype=np.float64))
@@ -233,7 +232,7 @@ class Worker:
         if not all(math.isfinite(v) for v in covariance):
             covariance = [0.0] * 9
             covariance[0] = covariance[4] = covariance[8] = 1e6  # unknown, not NaN
-        pose = Pose(
+        return Pose(
             robot=self._robot,
             seq=self.seq,
             stamp_ns=int(est.stamp_ns),
@@ -253,7 +252,9 @@ class Worker:
             scan_seq=int(scan_seq),
             source=pose_source(est),
         )
-        corners = Corners(
+
+    def _corners_message(self, est: PoseEstimate, points: list[tuple[float, float]]) -> Corners:
+        return Corners(
             robot=self._robot,
             seq=self.seq,
             stamp_ns=int(est.stamp_ns),
@@ -267,8 +268,8 @@ class Worker:
                 for x1, y1, x2, y2 in np.round(est.lines, 4).tolist()
                 if all(map(math.isfinite, (x1, y1, x2, y2)))
             ],
+            points=points,
         )
-        return pose, corners
 
 
 MAX_POINTS = 360  # what a monitor draws of a scan: every beam of a 360-beam lidar
