@@ -10,7 +10,6 @@ layer. Building needs GTSAM (`pip install 'lidarloc[map]'`); loading and using a
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import math
 import sys
 import time
@@ -71,6 +70,7 @@ def run(args: argparse.Namespace) -> int:
     cpu_started = time.process_time()
     first_s = last_s = None
     n = 0
+    skipped: list[Any] = []
     # A log's scans are counted for the bar's total; a capture's are not (they are only known
     # once its driver has decoded them): a counter with a rate.
     try:
@@ -81,7 +81,8 @@ def run(args: argparse.Namespace) -> int:
             enabled=not args.quiet,
         )
         with bar:
-            for stamp_s, scan, track in replay(args.log, args.odometry, args.sweep_s, args.stamp):
+            scans = replay(args.log, args.odometry, args.sweep_s, args.stamp, skipped)
+            for stamp_s, scan, track in scans:
                 recorder.observe(estimator.update(scan, track))
                 estimator.finish()
                 first_s = stamp_s if first_s is None else first_s
@@ -91,6 +92,13 @@ def run(args: argparse.Namespace) -> int:
     except ReplayError as exc:
         print(f"lidarloc map build: {exc}", file=sys.stderr)
         return EX_CONFIG
+    from drivers.carmen import skipped_summary
+
+    if skipped and n == 0:
+        print(f"lidarloc map build: {skipped_summary(skipped)}", file=sys.stderr)
+        return EX_CONFIG
+    if skipped:
+        print(f"lidarloc map build: warning: {skipped_summary(skipped)}", file=sys.stderr)
     if bar.shown:  # the graph's passes take a while too; the bar is gone, say what runs
         print(f"lidarloc map build: {n} scans tracked, optimising the pose graph", file=sys.stderr)
     if n == 0 or not recorder.keyframes:
@@ -155,35 +163,26 @@ class ReplayError(Exception):
 
 
 def replay(
-    path: Path, odometry: bool, sweep_s: float, stamp: str
+    path: Path, odometry: bool, sweep_s: float, stamp: str, skipped: list[Any]
 ) -> Iterator[tuple[float, Any, Any]]:
     """(stamp_s, scan, odometry track or None) per scan of a CARMEN log or a capture, in
-    acquisition order, as `lidarloc eval` feeds them to the estimator."""
+    acquisition order, as `lidarloc eval` feeds them to the estimator; a log's malformed lines
+    are skipped into `skipped` (`drivers.carmen.LogError`s)."""
     if _is_capture(path):
         if odometry:
             raise ReplayError(f"{path}: a capture has no wheel odometry (drop --odometry)")
         yield from _capture_scans(path)
         return
-    from daemon.eval import _MonotonicClock
-    from drivers.carmen import LogError, iter_log, read_laser_offset
-    from estimator.odometry import OdometryTrack
-    from estimator.types import Pose2
+    from daemon.replay import LogReplay
+    from drivers.carmen import LogError
 
+    log = LogReplay(path, sweep_s=sweep_s, stamp=stamp, odometry=odometry)  # type: ignore[arg-type]
     try:
-        header_offset = read_laser_offset(path)
-        track: OdometryTrack | None = None
-        clock = _MonotonicClock()
-        for item in iter_log(path, sweep_s=sweep_s, stamp=stamp):  # type: ignore[arg-type]
-            scan = item.scan
-            if odometry:
-                offset = item.laser_offset or header_offset or Pose2()
-                if track is None or track.mount != offset:
-                    track = OdometryTrack(mount=offset)
-                scan = dataclasses.replace(scan, stamp_ns=clock.tick(scan.stamp_ns))
-                track.add(scan.stamp_ns, item.odom_robot)
-            yield item.stamp_s, scan, track
-    except (OSError, EOFError, LogError) as exc:
+        for item in log:
+            yield item.log_stamp_s, item.scan, item.track
+    except (OSError, LogError) as exc:
         raise ReplayError(str(exc)) from None
+    skipped.extend(log.skipped)
 
 
 def _is_capture(path: Path) -> bool:

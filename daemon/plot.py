@@ -76,15 +76,21 @@ def _scan(args: argparse.Namespace) -> Drawn:
     if n < 0:
         raise ValueError("--scan must be ≥ 0")
     found = None
+    skipped: list[Exception] = []
     with (
         Replay(args.mode) as replay,
         progress(n + 1, desc=f"scan {n}", unit="scan", enabled=not args.quiet) as bar,
     ):
-        for k, item in enumerate(iter_source(args.source, limit=n + 1)):
+        for k, item in enumerate(iter_source(args.source, limit=n + 1, skipped=skipped)):
             found = replay.step(item.scan, detail=k == n)
             bar.update()
+    from drivers.carmen import skipped_summary
+
     if found is None:
-        raise SourceError(f"{args.source} has fewer than {n + 1} scans")
+        also = f" ({skipped_summary(skipped)})" if skipped else ""
+        raise SourceError(f"{args.source} has fewer than {n + 1} scans{also}")
+    if skipped:
+        print(f"lidarloc plot: warning: {skipped_summary(skipped)}", file=sys.stderr)
     title = (
         f"{source_name(args.source)} — scan {n} (t = {found.stamp_ns * 1e-9:.3f} s), "
         f"mode {args.mode}: {len(found.segments)} lines, {len(found.corners)} corners, "

@@ -9,7 +9,7 @@ from __future__ import annotations
 import gzip
 import math
 import re
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import IO, Literal
@@ -89,12 +89,14 @@ def read_laser_offset(path: str | Path) -> Pose2 | None:
                 break
             match = _OFFSET_RE.search(line) if line.startswith("#") else None
             if match:
-                x, y, th = (float(v) for v in match.groups())
-                return Pose2(x, y, th)
+                try:
+                    return _pose(list(match.groups()))
+                except ValueError as exc:
+                    raise LogError(f"{path}: bad laser offset in the header: {exc}") from None
             fields = line.split()
             if len(fields) >= 3 and fields[0] == "PARAM" and fields[1] in _OFFSET_PARAMS:
                 try:
-                    param[fields[1]] = float(fields[2])
+                    param[fields[1]] = _finite(fields[2], fields[1])
                 except ValueError:
                     raise LogError(f"{path}: bad {fields[1]}: {fields[2]!r}") from None
     if not param:
@@ -104,7 +106,12 @@ def read_laser_offset(path: str | Path) -> Pose2 | None:
 
 
 def iter_log(
-    path: str | Path, *, sweep_s: float = 0.0, interlace: int = 1, stamp: StampAt = "centre"
+    path: str | Path,
+    *,
+    sweep_s: float = 0.0,
+    interlace: int = 1,
+    stamp: StampAt = "centre",
+    skipped: list[LogError] | None = None,
 ) -> Iterator[LogScan]:
     """Yield the log's laser readings in file order.
 
@@ -116,23 +123,49 @@ def iter_log(
         interlace: the number of sweeps a scan interleaves (a SICK LMS 2xx at 0.5°: 2).
         stamp: where the line's stamp sits in the sweep: at the first beam, the centre (what
             CARMEN's SICK logs match best) or the last beam.
+        skipped: when given, a malformed line is appended here and skipped instead of raised,
+            and a compressed log that ends mid-stream (a logger killed, a download cut short)
+            ends the iteration with one more entry: a long real log is not lost to one bad line.
+            The caller says so (see `skipped_summary`).
 
     Raises:
-        LogError: a malformed FLASER or ROBOTLASER1 line (with its line number).
+        LogError: a malformed FLASER or ROBOTLASER1 line (with its line number), without
+            `skipped`.
+        EOFError: a compressed log that ends mid-stream, without `skipped`.
     """
     path = Path(path)
+    lineno = 0
     with _open_text(path) as f:
-        for lineno, line in enumerate(f, 1):
-            if line.startswith("FLASER "):
-                parse = _parse_flaser
-            elif line.startswith("ROBOTLASER1 "):
-                parse = _parse_robotlaser1
-            else:
-                continue
-            try:
-                yield parse(line.split(), sweep_s, interlace, stamp)
-            except (ValueError, IndexError) as exc:
-                raise LogError(f"{path}:{lineno}: bad {line.split()[0]} line: {exc}") from None
+        try:
+            for lineno, line in enumerate(f, 1):
+                if line.startswith("FLASER "):
+                    parse = _parse_flaser
+                elif line.startswith("ROBOTLASER1 "):
+                    parse = _parse_robotlaser1
+                else:
+                    continue
+                try:
+                    item = parse(line.split(), sweep_s, interlace, stamp)
+                except (ValueError, IndexError) as exc:
+                    error = LogError(f"{path}:{lineno}: bad {line.split()[0]} line: {exc}")
+                    if skipped is None:
+                        raise error from None
+                    skipped.append(error)
+                    continue
+                yield item
+        except EOFError as exc:
+            if skipped is None:
+                raise
+            skipped.append(LogError(f"{path}: ends mid-stream after line {lineno} ({exc})"))
+
+
+def skipped_summary(skipped: Sequence[Exception]) -> str:
+    """One line on what `iter_log` skipped: how many, and the first (its file and line)."""
+    lines = sum(1 for e in skipped if "ends mid-stream" not in str(e))
+    parts = [f"{lines} malformed line{'s' * (lines != 1)} skipped"] if lines else []
+    parts += [str(e) for e in skipped if "ends mid-stream" in str(e)]
+    first = next((e for e in skipped if "ends mid-stream" not in str(e)), None)
+    return "; ".join(parts) + (f" (first: {first})" if first is not None else "")
 
 
 def beam_offsets_s(
@@ -178,9 +211,9 @@ def _parse_flaser(fields: list[str], sweep_s: float, interlace: int, stamp: Stam
     rest = fields[2 + n :]
     # CARMEN writes the laser's pose, then the robot's; where the two are the same (the
     # classic logs: raw odometry twice) the line says nothing of the laser's offset.
-    laser = Pose2(float(rest[0]), float(rest[1]), float(rest[2]))
-    odom = Pose2(float(rest[3]), float(rest[4]), float(rest[5]))
-    stamp_s = float(rest[6])
+    laser = _pose(rest[0:3])
+    odom = _pose(rest[3:6])
+    stamp_s = _finite(rest[6], "stamp")
     angles_rad = flaser_angles_rad(n)
     scan = Scan.from_ranges(
         round(stamp_s * 1e9),
@@ -197,14 +230,15 @@ def _parse_robotlaser1(
 ) -> LogScan:
     # ROBOTLASER1 type start_angle fov res max_range accuracy remission_mode n r… n_rem rem…
     #   laser_x laser_y laser_theta robot_x robot_y robot_theta tv rv fsd ssd turn_axis ipc host ts
-    start_rad, res_rad, max_range_m = float(fields[2]), float(fields[4]), float(fields[5])
+    start_rad, res_rad = _finite(fields[2], "start angle"), _finite(fields[4], "resolution")
+    max_range_m = _finite(fields[5], "maximum range")
     n = int(fields[8])
     ranges = np.array(fields[9 : 9 + n], dtype=np.float64)
     n_rem = int(fields[9 + n])
     rest = fields[10 + n + n_rem :]
-    laser = Pose2(float(rest[0]), float(rest[1]), float(rest[2]))
-    robot = Pose2(float(rest[3]), float(rest[4]), float(rest[5]))
-    stamp_s = float(rest[11])
+    laser = _pose(rest[0:3])
+    robot = _pose(rest[3:6])
+    stamp_s = _finite(rest[11], "stamp")
     angles_rad = start_rad + res_rad * np.arange(n, dtype=np.float64)
     scan = Scan.from_ranges(
         round(stamp_s * 1e9),
@@ -214,6 +248,20 @@ def _parse_robotlaser1(
         time_offsets_s=beam_offsets_s(angles_rad, sweep_s, interlace, stamp),
     )
     return LogScan(stamp_s, scan, robot, laser_offset=robot.between(laser))
+
+
+def _finite(field: str, what: str) -> float:
+    # float() takes "nan" and "inf": a pose or stamp made of them would poison the run
+    value = float(field)
+    if not math.isfinite(value):
+        raise ValueError(f"non-finite {what} {field!r}")
+    return value
+
+
+def _pose(fields: list[str]) -> Pose2:
+    if len(fields) < 3:
+        raise ValueError("the line ends before its poses")
+    return Pose2(*(_finite(v, "pose") for v in fields[:3]))
 
 
 def read_relations(path: str | Path) -> FloatArray:
@@ -230,7 +278,9 @@ def read_relations(path: str | Path) -> FloatArray:
             if len(fields) < 8:
                 raise LogError(f"{path}:{lineno}: a relation has 8 fields, found {len(fields)}")
             try:
-                t1, t2, x, y, _z, _roll, _pitch, yaw = (float(v) for v in fields[:8])
+                t1, t2, x, y, _z, _roll, _pitch, yaw = (
+                    _finite(v, "relation field") for v in fields[:8]
+                )
             except ValueError as exc:
                 raise LogError(f"{path}:{lineno}: {exc}") from None
             rows.append((t1, t2, x, y, yaw))

@@ -44,12 +44,16 @@ def source_name(spec: str) -> str:
     return name
 
 
-def iter_source(spec: str, *, limit: int = 0) -> Iterator[SourceScan]:
+def iter_source(
+    spec: str, *, limit: int = 0, skipped: list[Exception] | None = None
+) -> Iterator[SourceScan]:
     """The scans of `spec`: a CARMEN log path, or `sim:SCENARIO` (drivers.sim.scenarios).
 
     Args:
         spec: the source.
         limit: stop after this many scans (0: all; a scenario ends with its route).
+        skipped: a log's malformed lines are skipped into it (numbered as `eval` numbers the
+            scans); without it they are an error.
 
     Raises:
         SourceError: unknown scenario, missing or malformed log (raised as the scans are read).
@@ -57,17 +61,19 @@ def iter_source(spec: str, *, limit: int = 0) -> Iterator[SourceScan]:
     if spec.startswith(SIM_PREFIX):
         yield from _iter_sim(spec[len(SIM_PREFIX) :], limit)
         return
-    from drivers.carmen import LogError, iter_log, read_laser_offset
+    from daemon.replay import LogReplay
+    from drivers.carmen import LogError
 
-    path = Path(spec)
+    log = LogReplay(Path(spec), tolerant=skipped is not None)
     try:
-        offset = read_laser_offset(path) or Pose2()
-        for k, item in enumerate(iter_log(path)):
+        for k, item in enumerate(log):
             if limit and k >= limit:
-                return
-            yield SourceScan(item.stamp_s, item.scan, item.laser_offset or offset)
+                break
+            yield SourceScan(item.log_stamp_s, item.scan, item.mount)
     except (OSError, EOFError, LogError) as exc:
         raise SourceError(f"{spec}: {exc}") from None
+    if skipped is not None:
+        skipped.extend(log.skipped)
 
 
 def _iter_sim(name: str, limit: int) -> Iterator[SourceScan]:

@@ -264,6 +264,18 @@ def test_scan_cli_on_the_simulator_and_past_the_end(
     log.write_text("FLASER 3 1.0 1.0 1.0 0 0 0 0 0 0 1.0 host 1.0\n")
     code, _, err = run_cli(capsys, "plot", "scan", str(log), "--scan", "5", "--out", str(out))
     assert code == 78 and "fewer than 6 scans" in err
+    # A malformed line is skipped and named, and the scans are numbered as eval numbers them.
+    log.write_text(
+        "FLASER 3 1.0 1.0 1.0 0 0 0 0 0 0 1.0 host 1.0\n"
+        "FLASER 3 1.0 1.0\n"
+        "FLASER 3 2.0 2.0 2.0 0 0 0 0 0 0 2.0 host 2.0\n"
+    )
+    code, _, err = run_cli(capsys, "plot", "scan", str(log), "--scan", "1", "--out", str(out))
+    assert code == 0, err
+    assert err.strip() == (
+        f"lidarloc plot: warning: 1 malformed line skipped (first: {log}:2: bad FLASER line: "
+        "3 readings announced, 2 present)"
+    )
 
 
 BLOCK_MATPLOTLIB = """

@@ -17,6 +17,7 @@ from drivers.carmen import (
     iter_log,
     read_laser_offset,
     read_relations,
+    skipped_summary,
 )
 from estimator.types import Pose2
 
@@ -127,6 +128,57 @@ class TestFlaser:
         path.write_text("# c\n" + "FLASER 180 1.0 2.0\n")
         with pytest.raises(LogError, match=r"bad.clf:2"):
             list(iter_log(path))
+
+    def test_malformed_lines_can_be_skipped_and_counted(self, tmp_path: Path) -> None:
+        """With `skipped`, bad lines (truncated, non-finite poses or stamps) are skipped and
+        named, and the good ones around them all come through."""
+        path = tmp_path / "some-bad.clf"
+        good = [flaser([1.0] * 180, (0.1 * k, 0.0, 0.0), 10.0 + k) for k in range(4)]
+        path.write_text(
+            good[0]
+            + "FLASER 180 1.0 2.0\n"
+            + good[1]
+            + flaser([1.0] * 180, (float("nan"), 0.0, 0.0), 12.5)
+            + good[2]
+            + flaser([1.0] * 180, (0.0, 0.0, 0.0), float("inf"))
+            + good[3]
+        )
+        skipped: list[LogError] = []
+        stamps = [item.stamp_s for item in iter_log(path, skipped=skipped)]
+        assert stamps == [10.0, 11.0, 12.0, 13.0]
+        assert [str(e).split(": bad")[0] for e in skipped] == [
+            f"{path}:2",
+            f"{path}:4",
+            f"{path}:6",
+        ]
+        assert "non-finite pose 'nan'" in str(skipped[1])
+        summary = skipped_summary(skipped)
+        assert summary.startswith("3 malformed lines skipped (first: ")
+        assert f"{path}:2" in summary
+        with pytest.raises(LogError, match=r"some-bad.clf:2"):
+            list(iter_log(path))
+
+    def test_a_cut_gzip_keeps_what_it_holds(self, tmp_path: Path) -> None:
+        """A compressed log cut short (a logger killed) yields its complete lines; with
+        `skipped` the cut is reported instead of raised."""
+        text = "".join(flaser([1.0] * 180, (0.0, 0.0, 0.0), 10.0 + k) for k in range(400))
+        whole = gzip.compress(text.encode())
+        path = tmp_path / "cut.clf.gz"
+        path.write_bytes(whole[: len(whole) * 3 // 4])
+        with pytest.raises(EOFError):
+            list(iter_log(path))
+        skipped: list[LogError] = []
+        items = list(iter_log(path, skipped=skipped))
+        assert 0 < len(items) < 400
+        assert [item.stamp_s for item in items] == [10.0 + k for k in range(len(items))]
+        assert len(skipped) == 1 and "ends mid-stream" in str(skipped[0])
+        assert skipped_summary(skipped).startswith(f"{path}: ends mid-stream after line")
+
+    def test_non_finite_relations_are_an_error(self, tmp_path: Path) -> None:
+        path = tmp_path / "r.relations"
+        path.write_text("1.0 2.0 0.1 nan 0 0 0 0.01\n")
+        with pytest.raises(LogError, match=r"r.relations:1: non-finite relation field"):
+            read_relations(path)
 
 
 class TestRobotLaser1:
