@@ -20,6 +20,7 @@ BENCHMARKS: dict[str, str] = {
     "tracking": "tracking_bench:main",
     "localise": "localise_bench:main",
     "startup": "startup_bench:main",
+    "scan-message": "scan_message_bench:main",
 }
 
 

@@ -177,6 +177,9 @@ class DaemonConfig(_Section, frozen=True, kw_only=True):
         reopen_after_s: an open device that delivered no scan for this long is reopened.
         points_hz: how many scans a second carry their points on `corners` (for monitors, e.g.
             2; 0 = never, the default). Lines and corners go with every scan.
+        scan_hz: how many scans a second are published whole, as the sensor gave them, on
+            `robots/{robot}/lidarloc/scan` (for recordings and Foxglove, e.g. 10; 0 = never,
+            the default).
     """
 
     status_period_s: PositiveSeconds = 1.0
@@ -188,6 +191,8 @@ class DaemonConfig(_Section, frozen=True, kw_only=True):
     # Off by default: a 360-beam scan's points are ~6 KB of JSON, ten times a corners message,
     # and only a monitor draws them; a robot watched by one turns it on.
     points_hz: Annotated[float, msgspec.Meta(ge=0.0, le=100.0)] = 0.0
+    # Off by default too: a full scan is ~12 KB of JSON (1 081 beams), twenty times a pose.
+    scan_hz: Annotated[float, msgspec.Meta(ge=0.0, le=100.0)] = 0.0
 
     def __post_init__(self) -> None:
         if self.backoff_max_s < self.backoff_min_s:

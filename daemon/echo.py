@@ -5,7 +5,8 @@ keys) and prints one JSON object per line: {"key": ..., "encoding": ..., "messag
 decoding JSON and MessagePack alike. With `--liveliness` it prints token changes instead,
 {"key": ..., "alive": true} when a daemon appears (or is already there) and "alive": false when
 it goes. Started before the daemon, it waits for it: the client retries the endpoint until it
-answers, for ever unless `--timeout` says how long.
+answers, for ever unless `--timeout` says how long. A `scan` message's packed float32 arrays
+(base64 on the JSON wire) are printed as lists of numbers.
 """
 
 from __future__ import annotations
@@ -66,6 +67,7 @@ def run(args: argparse.Namespace) -> int:
 
     from daemon.zenoh_session import error_text, loopback_defaults
     from protocol.codec import Codec, CodecError, mime_of, to_builtins
+    from protocol.messages import Scan
 
     endpoints = args.connect or [DEFAULT_CONNECT]
     config = zenoh.Config.from_json5(json.dumps(loopback_defaults("client", connect=endpoints)))
@@ -76,9 +78,19 @@ def run(args: argparse.Namespace) -> int:
 
     def describe(payload: bytes, encoding: str) -> object:
         try:
-            return to_builtins(codec.decode(payload, encoding))
+            message = codec.decode(payload, encoding)
         except CodecError:
             pass  # not one of ours (or a newer kind): show it as generic data
+        else:
+            shown = to_builtins(message)
+            if isinstance(message, Scan):  # the beams as numbers, not base64
+                import numpy as np
+
+                for name in ("angles_rad", "ranges_m", "intensities"):
+                    # float32's shortest decimal (1.25, 0.0175), not float64's of it
+                    values = np.frombuffer(getattr(message, name), dtype="<f4")
+                    shown[name] = [float(str(v)) for v in values]
+            return shown
         try:
             if mime_of(encoding) == "application/msgpack":
                 return msgspec.msgpack.decode(payload)

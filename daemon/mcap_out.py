@@ -5,7 +5,8 @@ one process never share channels). Per robot, topics under `/robots/{robot}/`:
 
 | topic      | schema                   | what                                               |
 |------------|--------------------------|----------------------------------------------------|
-| `scan`     | foxglove.LaserScan       | the ranges, frame `laser` (no return: +inf)        |
+| `scan`     | foxglove.LaserScan       | the ranges, frame `laser` (no return: +inf); beams |
+|            |                          | not equally spaced are put on a grid first         |
 | `points`   | foxglove.PointCloud      | a live daemon's thinned scan points (x, y float32, |
 |            |                          | frame `laser`), when it sends them (`points_hz`)   |
 | `pose`     | foxglove.PoseInFrame     | the robot (base_link) in `odom`                    |
@@ -25,6 +26,7 @@ fitted (`daemon.plots.found.FeatureTap`) and writes each scan with its pose and 
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from pathlib import Path
 from types import TracebackType
 from typing import Any
@@ -106,22 +108,25 @@ class McapRecording:
     # --- messages ----------------------------------------------------------------------------
 
     def scan(self, robot: str, scan: Scan) -> None:
-        """The scan's ranges as a LaserScan (its beams, assumed equally spaced, in order)."""
+        """The scan's ranges as a LaserScan: its beams in order when they are equally spaced,
+        else put on an equally spaced grid (`equal_spacing`)."""
         from foxglove.messages import LaserScan
 
-        n = len(scan)
-        if n == 0:
+        if len(scan) == 0:
             return
-        angles = np.unwrap(scan.angles_rad)
-        ranges = np.where(scan.valid & np.isfinite(scan.ranges_m), scan.ranges_m, math.inf)
+        ok = scan.valid & np.isfinite(scan.ranges_m)
+        ranges = np.where(ok, scan.ranges_m, math.inf)
+        beams = equal_spacing(scan.angles_rad, ranges, scan.intensities)
+        if beams is None:
+            return
         t = self._stamp(robot, "scan", scan.stamp_ns)
         msg = LaserScan(
             timestamp=_timestamp(t),
             frame_id=self.frame(robot, "laser"),
-            start_angle=float(angles[0]),
-            end_angle=float(angles[-1]),
-            ranges=ranges.astype(np.float64).tolist(),
-            intensities=[] if scan.intensities is None else scan.intensities.tolist(),
+            start_angle=beams.start_rad,
+            end_angle=beams.end_rad,
+            ranges=beams.ranges_m.tolist(),
+            intensities=[] if beams.intensities is None else beams.intensities.tolist(),
         )
         self._log(_topic(robot, "scan"), "LaserScan", msg, t)
 
@@ -369,6 +374,84 @@ class LogRecording:
         rec.features(self.robot, scan.stamp_ns, segments, corners, matched)
 
 
+# Beams off an equal spacing by more than this share of a beam are put on a grid: a LaserScan
+# places beam i at start + i·(end − start)/(n − 1), and cannot say otherwise.
+MAX_SPACING_ERROR_BEAMS = 0.1
+MAX_GRID_FACTOR = 4  # a grid never has more than this many cells per beam
+
+
+@dataclass(frozen=True, slots=True)
+class EqualBeams:
+    """Beams at start_rad + i·(end_rad − start_rad)/(n − 1), i = 0…n−1 (what a LaserScan says).
+
+    Attributes:
+        start_rad, end_rad: the first and last beams' angles (end < start for a sweep that turns
+            clockwise in the laser frame, as a RPLIDAR's does).
+        ranges_m: (n,), +inf for no return.
+        intensities: (n,) or None.
+        error_beams: the largest distance of a beam from where it is drawn, in beams (0 when
+            the beams were equally spaced already; at most 0.5 on a grid).
+    """
+
+    start_rad: float
+    end_rad: float
+    ranges_m: FloatArray
+    intensities: FloatArray | None
+    error_beams: float
+
+
+def equal_spacing(
+    angles_rad: FloatArray, ranges_m: FloatArray, intensities: FloatArray | None = None
+) -> EqualBeams | None:
+    """The beams as a LaserScan can hold them; None when no angle is finite.
+
+    Beams already equally spaced (within `MAX_SPACING_ERROR_BEAMS` of a beam: a log's, a
+    Hokuyo's) are kept as they are, in order. Otherwise (a spinning lidar's beams, whose angles
+    are those of its samples and whose count varies) each beam goes to the nearest cell of a
+    grid at the sweep's median spacing, from its first beam's angle to its last, so that none is
+    drawn more than half a cell from where it points; when two beams share a cell the nearer
+    range is kept (the obstacle), and a cell that no beam hit has no return (+inf).
+    """
+    keep = np.isfinite(angles_rad)
+    if not keep.any():
+        return None
+    angles = np.unwrap(np.asarray(angles_rad, np.float64)[keep])
+    ranges = np.asarray(ranges_m, np.float64)[keep]
+    inten = None if intensities is None else np.asarray(intensities, np.float64)[keep]
+    n = len(angles)
+    start, end = float(angles[0]), float(angles[-1])
+    if n == 1:
+        return EqualBeams(start, end, ranges, inten, 0.0)
+    step = (end - start) / (n - 1)
+    if step != 0.0:
+        off = np.abs(angles - (start + step * np.arange(n))) / abs(step)
+        error = float(off.max())
+        if error <= MAX_SPACING_ERROR_BEAMS:
+            return EqualBeams(start, end, ranges, inten, error)
+    diffs = np.diff(angles)
+    grid = float(np.median(diffs))
+    if grid == 0.0 or not math.isfinite(grid):  # no sweep to speak of: the beams in order
+        return EqualBeams(start, end, ranges, inten, 0.0)
+    cells = min(round((end - start) / grid), MAX_GRID_FACTOR * n) + 1
+    if cells < 2:
+        return EqualBeams(start, end, ranges, inten, 0.0)
+    grid = (end - start) / (cells - 1) if end != start else grid
+    k = np.rint((angles - start) / grid).astype(np.int64)
+    inside = (k >= 0) & (k < cells)
+    out = np.full(cells, math.inf)
+    out_inten = None if inten is None else np.zeros(cells)
+    # Write the farthest first, so that the nearest range in a cell is the one that stays.
+    order = np.argsort(-ranges[inside], kind="stable")
+    cell = k[inside][order]
+    out[cell] = ranges[inside][order]
+    if out_inten is not None and inten is not None:
+        out_inten[cell] = inten[inside][order]
+    error = (
+        float(np.abs((angles[inside] - start) / grid - k[inside]).max()) if inside.any() else 0.0
+    )
+    return EqualBeams(start, start + grid * (cells - 1), out, out_inten, error)
+
+
 def _topic(robot: str, what: str) -> str:
     return f"/robots/{robot}/{what}"
 
@@ -400,4 +483,4 @@ def _pose3(p: Pose2) -> Any:
     return Pose(position=_vector3(p), orientation=_quaternion(p))
 
 
-__all__ = ["LogRecording", "McapRecording"]
+__all__ = ["EqualBeams", "LogRecording", "McapRecording", "equal_spacing"]

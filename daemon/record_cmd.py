@@ -8,8 +8,9 @@ robot, under `/robots/{robot}/` (see `daemon.mcap_out`): `pose` (foxglove.PoseIn
 `status` (JSON). With `--map DIR` the map is written once as a foxglove.Grid. Log times are the
 messages' own stamps (sensor time of the scan for pose and corners). A daemon with `[daemon]
 points_hz` set sends some scans' points, thinned (`corners.points`): they are written as `points`
-(foxglove.PointCloud). A recording of every full scan (foxglove.LaserScan) is `eval --mcap` on a
-log or on a raw capture (`python -m drivers.record`, see docs/drivers.md).
+(foxglove.PointCloud). A daemon with `[daemon] scan_hz` set publishes whole scans on its `scan`
+key: each is written as `scan` (foxglove.LaserScan, frame `{robot}/laser`; see
+`McapRecording.scan` for beams that are not equally spaced).
 
 Stops after `--seconds` (default: at Ctrl-C or SIGTERM) and prints what it wrote. Exit codes: 0,
 1 when nothing could be reached or nothing arrived, 78 for a bad argument file (map, mount).
@@ -18,10 +19,16 @@ Stops after `--seconds` (default: at Ctrl-C or SIGTERM) and prints what it wrote
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from daemon.cli import EX_CONFIG
+
+if TYPE_CHECKING:
+    from estimator.scan import Scan
+    from protocol.messages import Scan as ScanMessage
 
 DEFAULT_CONNECT = "tcp/127.0.0.1:7447"
 DEFAULT_KEY = "robots/*/lidarloc/**"
@@ -77,6 +84,7 @@ def run(args: argparse.Namespace) -> int:
     from protocol.codec import Codec, CodecError, to_builtins
     from protocol.keys import InvalidKeyError, robot_keys, robot_of
     from protocol.messages import Corners, Pose, Status
+    from protocol.messages import Scan as ScanMessage
 
     fixed_mount: Pose2 | None = None
     if args.mount is not None:
@@ -180,6 +188,8 @@ def run(args: argparse.Namespace) -> int:
                 recording.features(robot, msg.stamp_ns, ends, xy, matched)
                 if msg.points:
                     recording.points(robot, msg.stamp_ns, np.array(msg.points, np.float64))
+            elif isinstance(msg, ScanMessage):
+                recording.scan(robot, laser_scan(msg))
             elif isinstance(msg, Status):
                 mounts[robot] = Pose2(*msg.laser_mount)
                 recording.status(robot, msg.stamp_ns, to_builtins(msg))
@@ -197,3 +207,28 @@ def run(args: argparse.Namespace) -> int:
         print(f"lidarloc record: nothing arrived on {keyexpr}", file=sys.stderr)
         return 1
     return 0
+
+
+def laser_scan(message: ScanMessage) -> Scan:
+    """A `scan` message as the estimator's `Scan` (what `McapRecording.scan` writes): range 0.0,
+    no return, is an invalid beam."""
+    import numpy as np
+
+    from estimator.scan import Scan
+
+    angles = np.frombuffer(message.angles_rad, dtype="<f4").astype(np.float64)
+    ranges = np.frombuffer(message.ranges_m, dtype="<f4").astype(np.float64)
+    intensities = (
+        np.frombuffer(message.intensities, dtype="<f4").astype(np.float64)
+        if message.intensities
+        else None
+    )
+    return Scan(
+        stamp_ns=message.stamp_ns,
+        angles_rad=angles,
+        ranges_m=ranges,
+        valid=ranges > 0.0,
+        intensities=intensities,
+        max_range_m=message.range_max_m or math.inf,
+        seq=message.scan_seq,
+    )

@@ -55,13 +55,15 @@ from protocol.messages import (
     Status,
     ZenohStatus,
 )
+from protocol.messages import Scan as ScanMessage
 
 if TYPE_CHECKING:
     from daemon.localisation import MapLocalisation
     from drivers.driver import LidarDriver
 
 log = get_logger(__name__)
-_Stamped = TypeVar("_Stamped", Pose, Corners)  # a message published with its scan's stamp
+# A message published with its scan's stamp:
+_Stamped = TypeVar("_Stamped", Pose, Corners, ScanMessage)
 
 MAX_REQUEST_BYTES = 4096  # a set_pose request is ~50 bytes; anything far bigger is refused unread
 JOIN_TIMEOUT_S = 1.5  # shutdown must finish within 2 s of SIGTERM
@@ -171,10 +173,16 @@ class Daemon:
             self.odometry,
             localisation=self.localisation,
             points_hz=config.daemon.points_hz,
+            publish_scan=self._publish_laser_scan,
+            scan_hz=config.daemon.scan_hz,
         )
         self._pose_pub: Any = None
         self._corners_pub: Any = None
         self._status_pub: Any = None
+        self._scan_pub: Any = None  # declared only with `[daemon] scan_hz`
+        # The last pose's stamp, steady and as published (worker thread only): its scan goes
+        # out later, and must carry the very stamp its pose did, whatever the clock did since.
+        self._pose_stamps_ns = (-1, -1)
         merged = session_dict(config.zenoh)
         # (A router's endpoints may be a map by mode; a daemon is a peer or a client.)
         connect, listen = merged["connect"].get("endpoints", []), merged["listen"].get("endpoints")
@@ -229,6 +237,14 @@ class Daemon:
         self._status_pub = session.declare_publisher(
             self.keys.status, encoding=encoding, congestion_control=drop
         )
+        if self.config.daemon.scan_hz > 0.0:
+            # Below the poses' priority: a link that is short of bandwidth drops scans first.
+            self._scan_pub = session.declare_publisher(
+                self.keys.scan,
+                encoding=encoding,
+                congestion_control=drop,
+                priority=zenoh.Priority.DATA_LOW,
+            )
         queryables = [
             session.declare_queryable(self.keys.pose, self._on_pose_query, complete=True),
             session.declare_queryable(self.keys.status, self._on_status_query, complete=True),
@@ -273,6 +289,8 @@ class Daemon:
             token.undeclare()  # type: ignore[no-untyped-call]
             for queryable in queryables:
                 queryable.undeclare()  # type: ignore[no-untyped-call]
+            if self._scan_pub is not None:
+                self._scan_pub.undeclare()
             for publisher in (self._status_pub, self._corners_pub, self._pose_pub):
                 publisher.undeclare()
 
@@ -469,12 +487,29 @@ class Daemon:
 
     def _publish_scan(self, pose: Pose, corners: Corners) -> None:
         try:
+            steady_ns = pose.stamp_ns
             pose, corners = self._on_wall_clock(pose), self._on_wall_clock(corners)
+            self._pose_stamps_ns = (steady_ns, pose.stamp_ns)
             self._pose_pub.put(self.codec.encode(pose))
             self._corners_pub.put(self.codec.encode(corners))
         except (CodecError, zenoh.ZError) as exc:
             self._count_publish_error()
             log.warning("publish_failed", error=error_text(exc), seq=pose.seq)
+
+    def _publish_laser_scan(self, scan: ScanMessage) -> None:
+        publisher = self._scan_pub
+        if publisher is None:
+            return
+        steady_ns, wall_ns = self._pose_stamps_ns
+        try:
+            if scan.stamp_ns == steady_ns:
+                scan = msgspec.structs.replace(scan, stamp_ns=wall_ns)
+            else:
+                scan = self._on_wall_clock(scan)
+            publisher.put(self.codec.encode(scan))
+        except (CodecError, zenoh.ZError) as exc:
+            self._count_publish_error()
+            log.warning("scan_publish_failed", error=error_text(exc), seq=scan.seq)
 
     @property
     def publish_errors(self) -> int:

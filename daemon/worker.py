@@ -25,7 +25,18 @@ from daemon.slot import LatestSlot
 from estimator import Estimator
 from estimator.scan import Scan
 from estimator.types import Pose2, PoseEstimate, wrap_angle
-from protocol.messages import Corner, Corners, Pose, PoseSource, Segment
+from protocol.messages import (
+    MAX_BEAM_ANGLE_RAD,
+    MAX_INTENSITY,
+    MAX_SCAN_BEAMS,
+    MAX_SCAN_RANGE_M,
+    Corner,
+    Corners,
+    Pose,
+    PoseSource,
+    Segment,
+)
+from protocol.messages import Scan as ScanMessage
 
 if TYPE_CHECKING:
     from daemon.localisation import MapLocalisation
@@ -75,6 +86,8 @@ class Worker:
         odometry: the wheel odometry input, if any: its snapshot goes into each update.
         localisation: with a map, the localiser the poses go through (`daemon.localisation`).
         points_hz: how many scans a second carry their points on `corners` (0: none).
+        publish_scan: called with the whole scan of at most `scan_hz` scans a second, on this
+            thread, after their pose is out (None or `scan_hz` 0: never).
     """
 
     def __init__(
@@ -88,8 +101,16 @@ class Worker:
         odometry: OdometryInput | None = None,
         localisation: MapLocalisation | None = None,
         points_hz: float = 0.0,
+        publish_scan: Callable[[ScanMessage], None] | None = None,
+        scan_hz: float = 0.0,
     ) -> None:
         self._robot = robot
+        self._publish_scan = publish_scan if scan_hz > 0.0 else None
+        self._scan_period_s = 1.0 / scan_hz if scan_hz > 0.0 else math.inf
+        self._scan_due_s = -math.inf
+        self._scan_last_s = -math.inf
+        self.scan_errors = 0
+        self._last_scan_error = ""
         self._points_period_s = 1.0 / points_hz if points_hz > 0.0 else math.inf
         self._points_due_s = -math.inf
         self._odometry = odometry
@@ -205,6 +226,34 @@ class Worker:
         t0 = time.perf_counter()
         self._estimator.finish()
         self.compute_s.append(est.compute_s + time.perf_counter() - t0)
+        if self._publish_scan is not None:
+            self._send_scan(scan, pose)
+
+    def _send_scan(self, scan: Scan, pose: Pose) -> None:
+        publish = self._publish_scan
+        if publish is None:
+            return
+        # Paced by the scans' own times (sensor time, steady), not by when the worker gets to
+        # them: a scan that waited behind a slow one does not make the next one early.
+        t_s = scan.stamp_ns * 1e-9
+        if t_s < self._scan_last_s:  # the clock went back (a new device): start afresh
+            self._scan_due_s = -math.inf
+        self._scan_last_s = t_s
+        if t_s < self._scan_due_s:
+            return
+        # The next is due one period after this one's due time (not after its stamp), and at
+        # least half a period after its stamp: never more than scan_hz a second, and a 10 Hz
+        # lidar at scan_hz = 10 sends every scan whatever the jitter of its stamps (< ½ period).
+        period_s = self._scan_period_s
+        self._scan_due_s = max(self._scan_due_s + period_s, t_s + 0.5 * period_s)
+        try:
+            publish(scan_message(self._robot, pose.seq, pose.stamp_ns, scan))
+        except Exception as exc:  # the scan is extra: it must never cost the estimator a reset
+            self.scan_errors += 1
+            error = f"{type(exc).__name__}: {exc}"
+            if error != self._last_scan_error:  # one line per new error, not one per scan
+                log.warning("scan_not_published", error=error, seq=pose.seq)
+            self._last_scan_error = error
 
     def _requeue_set_pose(self) -> None:
         # The scan that took a set_pose gave no pose: apply it again at the next one (unless a
@@ -284,6 +333,55 @@ def scan_points(scan: Scan) -> list[tuple[float, float]]:
     r, a = r[::step], a[::step]
     xy = np.round(np.column_stack([r * np.cos(a), r * np.sin(a)]), 3)
     return [(x, y) for x, y in xy.tolist()]
+
+
+def scan_message(robot: str, seq: int, stamp_ns: int, scan: Scan) -> ScanMessage:
+    """The scan as the wire's `scan` message: every beam in acquisition order, float32.
+
+    A beam the driver marked invalid, or whose range is not finite, non-positive or beyond a
+    kilometre, gets range 0.0 (no return); a beam with no finite angle is left out (it points
+    nowhere). A scan of more than `MAX_SCAN_BEAMS` beams is thinned evenly to fit.
+    """
+    angles = np.asarray(scan.angles_rad, dtype=np.float64)
+    ranges = np.asarray(scan.ranges_m, dtype=np.float64)
+    with np.errstate(invalid="ignore"):
+        keep = np.isfinite(angles) & (np.abs(angles) <= MAX_BEAM_ANGLE_RAD)
+        usable = (
+            np.asarray(scan.valid, dtype=bool)
+            & np.isfinite(ranges)
+            & (ranges > 0.0)
+            & (ranges <= MAX_SCAN_RANGE_M)
+        )
+    ranges = np.where(usable, ranges, 0.0)
+    intensities = scan.intensities
+    if intensities is not None and np.shape(intensities) != angles.shape:
+        intensities = None  # not one per beam: not the sensor's, whatever they are
+    if intensities is not None:
+        intensities = np.asarray(intensities, dtype=np.float64)
+        with np.errstate(invalid="ignore"):
+            finite = np.isfinite(intensities) & (np.abs(intensities) <= MAX_INTENSITY)
+        intensities = np.where(finite, intensities, 0.0)[keep]
+    angles, ranges = angles[keep], ranges[keep]
+    step = max(1, -(-len(angles) // MAX_SCAN_BEAMS))
+    if step > 1:
+        angles, ranges = angles[::step], ranges[::step]
+        intensities = None if intensities is None else intensities[::step]
+    sweep_s = 0.0
+    if scan.time_offsets_s is not None and len(scan.time_offsets_s):
+        last_s = float(np.max(scan.time_offsets_s))
+        sweep_s = min(last_s, 10.0) if math.isfinite(last_s) and last_s > 0.0 else 0.0
+    max_range = float(scan.max_range_m)
+    return ScanMessage(
+        robot=robot,
+        seq=seq,
+        stamp_ns=int(stamp_ns),
+        scan_seq=int(scan.seq),
+        angles_rad=angles.astype("<f4").tobytes(),
+        ranges_m=ranges.astype("<f4").tobytes(),
+        intensities=b"" if intensities is None else intensities.astype("<f4").tobytes(),
+        range_max_m=min(max(max_range, 0.0), MAX_SCAN_RANGE_M) if math.isfinite(max_range) else 0.0,
+        sweep_s=sweep_s,
+    )
 
 
 def pose_source(est: PoseEstimate) -> PoseSource:

@@ -53,6 +53,7 @@ class RobotKeys:
     base_odom: str = ""  # input: the base's wheel odometry (not under the lidarloc service)
     odom: str = ""  # with a map: the continuous odometry pose (pose is then in `map`)
     map: str = ""  # with a map: its metadata (queryable; `?image` for the picture)
+    scan: str = ""  # with `[daemon] scan_hz`: the laser scans as the sensor gave them
 
     @property
     def all(self) -> str:
@@ -77,6 +78,7 @@ def robot_keys(robot: str) -> RobotKeys:
         base_odom=base_odom_key(robot),
         odom=f"{base}/odom",
         map=f"{base}/map",
+        scan=f"{base}/scan",
     )
 
 

@@ -11,7 +11,12 @@ Units: metres, radians, nanoseconds of the Unix epoch, unless a name says otherw
 
 from __future__ import annotations
 
+import functools
 import math
+import struct
+import sys
+from array import array
+from collections.abc import Iterable
 from typing import Annotated, Literal
 
 import msgspec
@@ -145,6 +150,138 @@ class Corners(Message, frozen=True, kw_only=True, tag="corners"):
     corners: list[Corner] = msgspec.field(default_factory=list)
     lines: list[Segment] = msgspec.field(default_factory=list)
     points: list[tuple[float, float]] = msgspec.field(default_factory=list)
+
+
+# A laser scan's beams on the wire: at most this many (a 2D lidar gives 360 to ~3 200 per
+# revolution; 8 192 keeps the largest message, three arrays in base64 JSON, near 130 KiB, well
+# inside the codec's payload limit).
+MAX_SCAN_BEAMS = 8192
+MAX_SCAN_RANGE_M = 1000.0  # no 2D lidar measures a kilometre (estimator.scan says the same)
+# Beam angles may be wrapped to (−π, π] or run over [0, 2π): anything within ±4π is accepted.
+MAX_BEAM_ANGLE_RAD = 4.0 * math.pi
+MAX_INTENSITY = 1.0e9  # whatever unit the sensor uses: only finiteness matters
+ScanRange = Annotated[float, msgspec.Meta(ge=0.0, le=MAX_SCAN_RANGE_M)]
+SweepSeconds = Annotated[float, msgspec.Meta(ge=0.0, le=10.0)]
+
+
+def pack_f32(values: Iterable[float]) -> bytes:
+    """Numbers as packed float32 little-endian bytes (the layout of a `Scan`'s arrays)."""
+    packed = array("f", values)
+    if sys.byteorder == "big":
+        packed.byteswap()
+    return packed.tobytes()
+
+
+def unpack_f32(data: bytes) -> array[float]:
+    """Packed float32 little-endian bytes as an array of numbers.
+
+    Raises:
+        ValueError: the length is not a multiple of 4.
+    """
+    if len(data) % 4:
+        raise ValueError(f"{len(data)} bytes is not a whole number of float32")
+    values = array("f")
+    values.frombytes(data)
+    if sys.byteorder == "big":
+        values.byteswap()
+    return values
+
+
+def _f32_lanes(n: int, word: int) -> int:
+    """`word` repeated in each of n 32-bit lanes of one integer (lane i = float i of a packed
+    array read as a little-endian integer)."""
+    return int.from_bytes(word.to_bytes(4, "little") * n, "little")
+
+
+@functools.lru_cache(maxsize=32)
+def _f32_masks(n: int, limit: float) -> tuple[int, int, int]:
+    (limit_bits,) = struct.unpack("<I", struct.pack("<f", limit))
+    return (
+        _f32_lanes(n, 0x7FFF_FFFF),  # every bit but the sign
+        _f32_lanes(n, 0x7FFF_FFFF - limit_bits),  # carries into the sign bit when above limit
+        _f32_lanes(n, 0x8000_0000),  # the sign bits
+    )
+
+
+def _check_f32(name: str, data: bytes, limit: float, *, signed: bool) -> int:
+    """The number of float32 in `data`, every one finite with |v| ≤ limit (and v ≥ 0 unless
+    `signed`, so −0.0 is refused too); else ValueError.
+
+    The whole array is checked at once as one integer: a finite float32's magnitude bits order
+    like its value, and NaN and infinity lie above any finite limit, so |v| > limit exactly when
+    adding (0x7FFFFFFF − bits(limit)) to its magnitude bits carries into its lane's sign bit —
+    microseconds for a 1 081-beam scan, where a Python loop over the floats takes ~100 µs.
+    """
+    if len(data) % 4:
+        raise ValueError(f"{name}: {len(data)} bytes is not a whole number of float32")
+    n = len(data) // 4
+    if n == 0:
+        return 0
+    bits = int.from_bytes(data, "little")
+    magnitude, carry, sign = _f32_masks(n, limit)
+    if ((bits & magnitude) + carry) & sign or (not signed and bits & sign):
+        low = -limit if signed else 0.0
+        raise ValueError(f"{name} holds a non-finite number or one outside [{low:g}, {limit:g}]")
+    return n
+
+
+class Scan(Message, frozen=True, kw_only=True, tag="scan"):
+    """One laser scan as the sensor gave it, in the laser frame (`[daemon] scan_hz`, opt-in).
+
+    The beams are in acquisition order with their own angles: a spinning lidar (RPLIDAR, LD06)
+    reports an angle per beam that is not on a fixed grid, and its beam count varies from one
+    revolution to the next, so no (angle_min, angle_increment) pair could say where each beam
+    points. The arrays are packed float32 little-endian bytes — a third of the size of JSON
+    number lists, and over ten times faster to check and encode (docs/reference.md has the
+    figures) — base64 strings on the JSON wire, binary on MessagePack. A third party decodes
+    one in Python with `struct.unpack(f"<{len(b) // 4}f", b)` or `numpy.frombuffer(b, "<f4")`.
+
+    No NaN and no infinity: a beam with no usable return (none, too near, beyond the maximum
+    range, or refused by the driver) has range 0.0, which no sensor measures. Every number is
+    checked when a Scan is built or decoded: one that is not finite, or out of bounds, refuses
+    the whole message.
+
+    Attributes:
+        robot: the robot id.
+        seq: the seq of the pose computed from this scan.
+        stamp_ns: sensor time of the scan (its first beam), Unix epoch ns, as the pose's.
+        frame: "laser" (x along the sensor's 0° mark, angles counter-clockwise).
+        scan_seq: the driver's scan counter, as the pose's `scan_seq`.
+        angles_rad: n float32, each beam's angle, rad, laser frame, counter-clockwise.
+        ranges_m: n float32, each beam's range, m; 0.0 where there is no usable return.
+        intensities: n float32 as the sensor reports them (RPLIDAR quality, LD06 intensity),
+            or empty when it reports none.
+        range_max_m: the sensor's maximum range, m (0: unknown).
+        sweep_s: time from the first beam to the last, s (0: the scan is instantaneous); a
+            beam's time is about stamp_ns + its share of the sweep.
+    """
+
+    robot: str
+    seq: int
+    stamp_ns: int
+    frame: str = "laser"
+    scan_seq: int = 0
+    angles_rad: bytes
+    ranges_m: bytes
+    intensities: bytes = b""
+    range_max_m: ScanRange = 0.0
+    sweep_s: SweepSeconds = 0.0
+
+    def __post_init__(self) -> None:
+        if len(self.angles_rad) > 4 * MAX_SCAN_BEAMS:
+            raise ValueError(f"{len(self.angles_rad) // 4} beams; at most {MAX_SCAN_BEAMS}")
+        n = _check_f32("angles_rad", self.angles_rad, MAX_BEAM_ANGLE_RAD, signed=True)
+        if _check_f32("ranges_m", self.ranges_m, MAX_SCAN_RANGE_M, signed=False) != n:
+            raise ValueError("ranges_m and angles_rad hold different numbers of beams")
+        if self.intensities and (
+            _check_f32("intensities", self.intensities, MAX_INTENSITY, signed=True) != n
+        ):
+            raise ValueError("intensities and angles_rad hold different numbers of beams")
+
+    @property
+    def beams(self) -> int:
+        """The number of beams."""
+        return len(self.angles_rad) // 4
 
 
 class Counters(msgspec.Struct, frozen=True, kw_only=True):
@@ -418,7 +555,7 @@ class Odometry(msgspec.Struct, frozen=True, kw_only=True, omit_defaults=True):
                 raise ValueError("covariance holds a non-finite number")
 
 
-AnyMessage = Pose | Corners | Status | SetPoseRequest | SetPoseReply | ErrorReply | MapInfo
+AnyMessage = Pose | Corners | Status | SetPoseRequest | SetPoseReply | ErrorReply | MapInfo | Scan
 MESSAGE_TYPES: tuple[type[Message], ...] = (
     Pose,
     Corners,
@@ -426,12 +563,14 @@ MESSAGE_TYPES: tuple[type[Message], ...] = (
     SetPoseRequest,
     SetPoseReply,
     ErrorReply,
+    Scan,
 )
 
 __all__ = [
     "MAX_ODOMETRY_POSITION_M",
     "MAX_ODOMETRY_THETA_RAD",
     "MAX_POSITION_M",
+    "MAX_SCAN_BEAMS",
     "MAX_THETA_RAD",
     "MESSAGE_TYPES",
     "SCHEMA_VERSION",
@@ -448,10 +587,13 @@ __all__ = [
     "OdometryStatus",
     "Pose",
     "PoseSource",
+    "Scan",
     "Segment",
     "SetPoseReply",
     "SetPoseRequest",
     "State",
     "Status",
     "ZenohStatus",
+    "pack_f32",
+    "unpack_f32",
 ]

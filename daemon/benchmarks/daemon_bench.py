@@ -14,7 +14,9 @@ driver, and a Zenoh subscriber on loopback, then prints:
 `--odometry on` runs each case with the simulated base publishing its wheel odometry at 50 Hz
 (from the fake's process, over Zenoh, as `lidarloc sim --odometry` does) and the daemon fusing
 it (`[odometry] source = "zenoh"`); `--odometry both` runs each case without and then with it,
-so that latency and CPU can be compared in one run.
+so that latency and CPU can be compared in one run. `--scan-hz HZ` (repeatable) sets the
+daemon's `[daemon] scan_hz`, its full scans on the `scan` key, which the subscriber also takes:
+`--scan-hz 0 --scan-hz 10` runs each case without and then with them.
 
 The fake is instrumented, not changed: it records when each revolution's final chunk is written
 (stamped just before the write, so a latency is never negative). The first chunk of each
@@ -77,6 +79,8 @@ class Result:
     estimator_ms_p99: float
     pipeline_ms_median: float
     pipeline_ms_p99: float
+    scan_hz: float = 0.0  # [daemon] scan_hz
+    scans_received: int = 0  # `scan` messages at the subscriber in the window
 
 
 def main(argv: list[str]) -> int:
@@ -92,12 +96,23 @@ def main(argv: list[str]) -> int:
         default="off",
         help="with the simulated base's wheel odometry fused (both: without, then with)",
     )
+    parser.add_argument(
+        "--scan-hz",
+        type=float,
+        action="append",
+        metavar="HZ",
+        help="the daemon's [daemon] scan_hz (full scans published); repeat to compare in one "
+        "run, e.g. --scan-hz 0 --scan-hz 10 (default 0)",
+    )
     args = parser.parse_args(argv)
     flags = {"off": [False], "on": [True], "both": [False, True]}[args.odometry]
     for case in args.case or list(CASES):
         for odometry in flags:
-            result = run_case(case, args.seconds, args.warmup, odometry=odometry)
-            print_result(result, as_json=args.json)
+            for scan_hz in args.scan_hz or [0.0]:
+                result = run_case(
+                    case, args.seconds, args.warmup, odometry=odometry, scan_hz=scan_hz
+                )
+                print_result(result, as_json=args.json)
     return 0
 
 
@@ -231,12 +246,15 @@ class FakeProcess:
         self._proc.join(1.0)
 
 
-def run_case(case: str, seconds: float, warmup: float, *, odometry: bool = False) -> Result:
+def run_case(
+    case: str, seconds: float, warmup: float, *, odometry: bool = False, scan_hz: float = 0.0
+) -> Result:
     import zenoh
 
     from daemon.zenoh_session import loopback_defaults
     from estimator.types import Pose2
     from protocol import Codec, Pose, Status, robot_keys
+    from protocol.messages import Scan
 
     model, rate_hz, beams = CASES[case]
     keys = robot_keys("bench")
@@ -251,6 +269,7 @@ def run_case(case: str, seconds: float, warmup: float, *, odometry: bool = False
             f'[robot]\nid = "bench"\n[lidar]\nmodel = "{model}"\nport = "{fake.path}"\nbaud = 0\n'
             f'[zenoh]\nlisten = ["{endpoint}"]\n[log]\nlevel = "warning"\nformat = "json"\n'
             f'[odometry]\nsource = "{"zenoh" if odometry else "none"}"\n'
+            f"[daemon]\nscan_hz = {scan_hz}\n"
         )
         log = Path(tmp, "daemon.log").open("wb")  # noqa: SIM115 (closed in the finally below)
         proc = subprocess.Popen(
@@ -260,6 +279,7 @@ def run_case(case: str, seconds: float, warmup: float, *, odometry: bool = False
         )
         arrivals: list[tuple[int, Pose]] = []
         statuses: list[Status] = []
+        scan_arrivals: list[int] = []
         lock = threading.Lock()
 
         def on_sample(sample: zenoh.Sample) -> None:
@@ -270,6 +290,8 @@ def run_case(case: str, seconds: float, warmup: float, *, odometry: bool = False
                     arrivals.append((now_ns, message))
                 elif isinstance(message, Status):
                     statuses.append(message)
+                elif isinstance(message, Scan):
+                    scan_arrivals.append(now_ns)
 
         session = None
         try:
@@ -289,6 +311,7 @@ def run_case(case: str, seconds: float, warmup: float, *, odometry: bool = False
             with lock:
                 start_index = len(arrivals)
                 status0 = statuses[-1] if statuses else None
+                scans_index = len(scan_arrivals)
             cpu0, wall0 = cpu_s(proc.pid), time.monotonic()
             time.sleep(seconds)
             cpu1, wall1 = cpu_s(proc.pid), time.monotonic()
@@ -297,6 +320,7 @@ def run_case(case: str, seconds: float, warmup: float, *, odometry: bool = False
             with lock:
                 window = arrivals[start_index:]
                 status1 = statuses[-1] if statuses else None
+                scans_received = len(scan_arrivals) - scans_index
             sub.undeclare()  # type: ignore[no-untyped-call]
         finally:
             if session is not None:
@@ -381,6 +405,8 @@ def run_case(case: str, seconds: float, warmup: float, *, odometry: bool = False
         est_p99_ms,
         pipe_ms,
         pipe_p99_ms,
+        scan_hz,
+        scans_received,
     )
 
 
@@ -400,6 +426,8 @@ def print_result(r: Result, *, as_json: bool) -> None:
     figures = {
         "case": r.case,
         "odometry": r.odometry,
+        "scan_hz": r.scan_hz,
+        "scans_received": r.scans_received,
         "fused": r.fused,
         "poses": r.poses,
         "latency_ms": {
@@ -436,7 +464,11 @@ def print_result(r: Result, *, as_json: bool) -> None:
     lat = figures["latency_ms"]
     assert isinstance(lat, dict)
     with_odometry = f", wheel odometry fused in {r.fused} scans" if r.odometry else ""
-    print(f"== {r.case}{' + odometry' if r.odometry else ''}: {r.poses} poses{with_odometry}")
+    with_scans = f", scan_hz {r.scan_hz:g}: {r.scans_received} scans received" if r.scan_hz else ""
+    print(
+        f"== {r.case}{' + odometry' if r.odometry else ''}: {r.poses} poses"
+        f"{with_odometry}{with_scans}"
+    )
     print(
         f"  latency last byte → pose at subscriber: median {lat['median']} ms, "
         f"p99 {lat['p99']} ms, max {lat['max']} ms (n={lat['n']})"

@@ -24,7 +24,7 @@ from protocol import (
     SetPoseRequest,
     Status,
 )
-from protocol.messages import MESSAGE_TYPES
+from protocol.messages import MESSAGE_TYPES, Scan, pack_f32
 
 EXAMPLES: list[Message] = [
     Pose(
@@ -68,6 +68,17 @@ EXAMPLES: list[Message] = [
     SetPoseRequest(x=1.0, y=2.0, theta=-0.5),
     SetPoseReply(robot="r1", x=1.0, y=2.0, theta=-0.5),
     ErrorReply(error="bad payload", robot="r1"),
+    Scan(
+        robot="r1",
+        seq=7,
+        stamp_ns=3,
+        scan_seq=41,
+        angles_rad=pack_f32([0.0, -0.0175, -0.035]),
+        ranges_m=pack_f32([1.25, 0.0, 29.5]),
+        intensities=pack_f32([47.0, 0.0, 12.0]),
+        range_max_m=30.0,
+        sweep_s=0.099,
+    ),
 ]
 
 
