@@ -92,7 +92,7 @@ def run(args: argparse.Namespace) -> int:
         return eval_map.run(args)
     import numpy as np
 
-    from drivers.carmen import LogError, read_laser_offset, read_relations
+    from drivers.carmen import LogError, read_laser_offset, read_relations, skipped_summary
     from estimator import make_estimator
 
     if not math.isfinite(args.sweep_s) or args.max_scans < 0 or min(args.interlace, args.every) < 1:
@@ -116,7 +116,7 @@ def run(args: argparse.Namespace) -> int:
         return 2
     try:
         relations = read_relations(args.relations) if args.relations is not None else None
-        header_offset = read_laser_offset(args.log)
+        read_laser_offset(args.log)  # a header that is no number: said before the run
     except (OSError, LogError) as exc:
         print(f"lidarloc eval: {exc}", file=sys.stderr)
         return 1
@@ -126,17 +126,21 @@ def run(args: argparse.Namespace) -> int:
     mcap = _open_mcap(args) if args.mcap is not None else None
     if mcap is False:
         return EX_CONFIG
+    skipped: list[LogError] = []
     try:
-        run_ = _replay(args, estimator, header_offset, recorder, mcap)
-    except (OSError, EOFError, LogError) as exc:
+        run_ = _replay(args, estimator, recorder, mcap, skipped)
+    except (OSError, LogError) as exc:
         print(f"lidarloc eval: {exc}", file=sys.stderr)
         return 1
     finally:
         if mcap:
             mcap.__exit__(None, None, None)
     if not run_.stamps:
-        print(f"lidarloc eval: {args.log}: no FLASER or ROBOTLASER1 line", file=sys.stderr)
+        what = skipped_summary(skipped) if skipped else "no FLASER or ROBOTLASER1 line"
+        print(f"lidarloc eval: {args.log}: {what}", file=sys.stderr)
         return 1
+    if skipped:
+        print(f"lidarloc eval: warning: {skipped_summary(skipped)}", file=sys.stderr)
     stamps, poses = run_.stamps, run_.poses
 
     poses_a = np.array(poses)
@@ -162,6 +166,8 @@ def run(args: argparse.Namespace) -> int:
             print(f"lidarloc eval: {args.relations}: {mismatch}", file=sys.stderr)
             return 1
     result = _score(args, run_, poses_a, relations)
+    if skipped:
+        result["skipped"] = {"lines": len(skipped), "first": str(skipped[0])}
     if slam:
         result["slam"] = slam
     if args.out:
@@ -239,45 +245,37 @@ class _Replayed:
 
 
 def _replay(
-    args: argparse.Namespace, estimator: Any, header_offset: Any, recorder: Any, mcap: Any
+    args: argparse.Namespace, estimator: Any, recorder: Any, mcap: Any, skipped: list[Any]
 ) -> _Replayed:
     """Run the log's scans through `estimator` (with its odometry if `--odometry`), feeding the
-    SLAM `recorder` and the `mcap` recording when given; raises what reading the log raises."""
+    SLAM `recorder` and the `mcap` recording when given; malformed lines are skipped into
+    `skipped`; raises what reading the log raises."""
     from daemon.progress import log_scan_count, progress
-    from drivers.carmen import iter_log
-    from estimator.odometry import OdometryTrack
-    from estimator.types import Pose2
+    from daemon.replay import LogReplay
 
     out = _Replayed()
-    track: OdometryTrack | None = None
-    clock = _MonotonicClock()
     bar = progress(
         lambda: log_scan_count(args.log, limit=args.max_scans * args.every) // args.every,
         desc=args.log.name,
         unit="scan",
         enabled=not (args.quiet or args.json),
     )
+    log = LogReplay(
+        args.log,
+        sweep_s=args.sweep_s,
+        interlace=args.interlace,
+        stamp=args.stamp,
+        odometry=args.odometry,
+        every=args.every,
+    )
+    log.skipped = skipped
+    out.log_stamps = log.log_stamps
     try:
-        scans = iter_log(args.log, sweep_s=args.sweep_s, interlace=args.interlace, stamp=args.stamp)
-        for k, item in enumerate(scans):
-            out.log_stamps.append(item.stamp_s)
-            if k % args.every:
-                continue
-            offset = item.laser_offset or header_offset or Pose2()
-            o = item.odom_robot.compose(offset)  # the laser's pose by wheel odometry
-            scan = item.scan
-            if args.odometry:
-                if track is None or track.mount != offset:
-                    track = OdometryTrack(mount=offset)
-                # A line's odometry is the base's pose at the line's scan, whatever its stamp
-                # says; some logs' stamps step back or bunch (Intel), so the scan and its
-                # odometry share a clock that only moves on.
-                scan = dataclasses.replace(scan, stamp_ns=clock.tick(scan.stamp_ns))
-                track.add(scan.stamp_ns, item.odom_robot)
+        for item in log:
             # Estimator's own time per scan, all of it (update and the work it leaves for
             # later), not the log parsing.
             t0 = time.perf_counter()
-            estimate = estimator.update(scan, track)
+            estimate = estimator.update(item.scan, item.track)
             estimator.finish()
             out.times_s.append(time.perf_counter() - t0)
             if recorder is not None:
@@ -285,13 +283,13 @@ def _replay(
             out.updated += estimate.updated
             out.fused += estimate.odometry_fused
             out.rejected += estimate.lidar_rejected
-            p = estimate.pose
-            out.stamps.append(item.stamp_s)
+            p, o = estimate.pose, item.odom_laser
+            out.stamps.append(item.log_stamp_s)
             out.poses.append((p.x_m, p.y_m, p.theta_rad))
             out.odom_laser.append((o.x_m, o.y_m, o.theta_rad))
             bar.update()
             if mcap:
-                mcap.add(scan, estimate, offset)
+                mcap.add(item.scan, estimate, item.mount)
             if args.max_scans and len(out.stamps) >= args.max_scans:
                 break
     finally:
@@ -404,26 +402,3 @@ def _table(r: dict[str, Any]) -> str:
             f"{s['seconds']} s"
         )
     return "\n".join(lines)
-
-
-class _MonotonicClock:
-    """Log stamps made to move on: a stamp that steps back or comes less than a quarter of the
-    usual period after the last is put one usual period after it."""
-
-    def __init__(self) -> None:
-        self._last_ns: int | None = None
-        self._period_ns = 0
-
-    def tick(self, stamp_ns: int) -> int:
-        last = self._last_ns
-        if last is None:
-            self._last_ns = stamp_ns
-            return stamp_ns
-        step = stamp_ns - last
-        if step > 0 and (self._period_ns == 0 or step >= self._period_ns // 4):
-            # The usual period: a slow average of the plausible steps.
-            self._period_ns = step if self._period_ns == 0 else (7 * self._period_ns + step) // 8
-        else:
-            stamp_ns = last + max(self._period_ns, 1_000_000)
-        self._last_ns = stamp_ns
-        return stamp_ns

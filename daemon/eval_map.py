@@ -13,7 +13,6 @@ of the localiser against the odometry's.
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 import math
 import sys
@@ -58,11 +57,10 @@ def run(args: argparse.Namespace) -> int:
     """`eval --map`: see the module doc."""
     import numpy as np
 
-    from daemon.eval import _MonotonicClock
-    from drivers.carmen import LogError, iter_log, read_laser_offset, read_relations
+    from daemon.replay import LogReplay
+    from drivers.carmen import LogError, read_laser_offset, read_relations
     from estimator.mapping.localiser import LOCALIZED, STATES, Localiser, MapReference
     from estimator.metrics import RelationScore, score
-    from estimator.odometry import OdometryTrack
     from estimator.robust import RobustEstimator
     from estimator.types import Pose2
 
@@ -113,7 +111,7 @@ def run(args: argparse.Namespace) -> int:
         return EX_CONFIG
     try:
         relations = read_relations(args.relations) if args.relations is not None else None
-        header_offset = read_laser_offset(args.log)
+        read_laser_offset(args.log)  # a header that is no number: said before the run
     except (OSError, LogError) as exc:
         print(f"{name}: {exc}", file=sys.stderr)
         return 1
@@ -121,48 +119,47 @@ def run(args: argparse.Namespace) -> int:
     reference = MapReference(the_map)
     estimator = RobustEstimator()
     localiser = Localiser(reference, initial=initial)
-    track: OdometryTrack | None = None
-    clock = _MonotonicClock()
     stamps: list[float] = []
     poses: list[tuple[float, float, float]] = []
     states: list[str] = []
     odo_s: list[float] = []
     loc_s: list[float] = []
     hints: list[str] = []
+    log = LogReplay(
+        args.log,
+        sweep_s=args.sweep_s,
+        interlace=args.interlace,
+        stamp=args.stamp,
+        odometry=args.odometry,
+        every=args.every,
+    )
     try:
-        scans = iter_log(args.log, sweep_s=args.sweep_s, interlace=args.interlace, stamp=args.stamp)
-        for k, item in enumerate(scans):
-            if k % args.every:
-                continue
-            offset = item.laser_offset or header_offset or Pose2()
+        for item in log:
             scan = item.scan
-            if args.odometry:
-                if track is None or track.mount != offset:
-                    track = OdometryTrack(mount=offset)
-                # Stamps that step back or bunch (Intel) move on, as `eval` makes them.
-                scan = dataclasses.replace(scan, stamp_ns=clock.tick(scan.stamp_ns))
-                track.add(scan.stamp_ns, item.odom_robot)
             t0 = time.perf_counter()
-            estimate = estimator.update(scan, track)
+            estimate = estimator.update(scan, item.track)
             estimator.finish()
             t1 = time.perf_counter()
             out = localiser.update(scan, estimate)
             t2 = time.perf_counter()
             odo_s.append(t1 - t0)
             loc_s.append(t2 - t1)
-            stamps.append(item.stamp_s)
+            stamps.append(item.log_stamp_s)
             poses.append((out.pose.x_m, out.pose.y_m, out.pose.theta_rad))
             states.append(out.state)
             if out.hint:
                 hints.append(out.hint)
             if args.max_scans and len(stamps) >= args.max_scans:
                 break
-    except (OSError, EOFError, LogError) as exc:
+    except (OSError, LogError) as exc:
         print(f"{name}: {exc}", file=sys.stderr)
         return 1
     if not stamps:
-        print(f"{name}: {args.log}: no FLASER or ROBOTLASER1 line", file=sys.stderr)
+        what = log.warning() or "no FLASER or ROBOTLASER1 line"
+        print(f"{name}: {args.log}: {what}", file=sys.stderr)
         return 1
+    if log.skipped:
+        print(f"{name}: warning: {log.warning()}", file=sys.stderr)
     stamps_a, poses_a = np.array(stamps), np.array(poses)
     if not np.all(np.isfinite(poses_a)):
         print(f"{name}: the localiser produced a non-finite pose", file=sys.stderr)

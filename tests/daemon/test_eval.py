@@ -153,6 +153,40 @@ class TestEvalOnSimulatedLog:
         assert "nope.clf" in proc.stderr and "Traceback" not in proc.stderr
 
 
+def test_a_malformed_line_is_skipped_and_said(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """A log with a broken line scores exactly as the log without it, and says so in one
+    warning line (and in the JSON); a log of nothing but broken lines is an error naming them."""
+    from daemon.cli import main
+
+    log, rel = write_sim_log(tmp_path, 12)
+    lines = log.read_text().splitlines(keepends=True)
+    broken = tmp_path / "broken.clf"
+    broken.write_text("".join(lines[:6]) + lines[6][:300] + "\n" + "".join(lines[7:]))
+    without = tmp_path / "without.clf"
+    without.write_text("".join(lines[:6] + lines[7:]))
+
+    assert main(["eval", str(without), "--relations", str(rel), "--json", "--quiet"]) == 0
+    clean = json.loads(capsys.readouterr().out)
+    assert main(["eval", str(broken), "--relations", str(rel), "--json", "--quiet"]) == 0
+    out, err = capsys.readouterr()
+    result = json.loads(out)
+    assert err.startswith(f"lidarloc eval: warning: 1 malformed line skipped (first: {broken}:7:")
+    assert err.count("\n") == 1
+    assert result["skipped"]["lines"] == 1 and result["scans"] == clean["scans"] == 11
+    assert result["local"] == clean["local"] and result["all"] == clean["all"]
+
+    only_bad = tmp_path / "only-bad.clf"
+    only_bad.write_text(lines[6][:300] + "\n")
+    assert main(["eval", str(only_bad), "--out", str(tmp_path / "t.txt"), "--quiet"]) == 1
+    err = capsys.readouterr().err
+    assert (
+        err.startswith(f"lidarloc eval: {only_bad}: 1 malformed line skipped")
+        and err.count("\n") == 1
+    )
+
+
 def shifted(relation: str, dt_s: float) -> str:
     """A relations line with both stamps moved by `dt_s`."""
     t1, t2, *rest = relation.split()

@@ -49,10 +49,15 @@ class TestSimOdometry:
         assert len(samples) >= 90  # 2 s at 50 Hz, minus the phase
         epoch_minus_mono = time.time() - time.monotonic()
         origin = fake.wall_time(0.0)
+        # The last tick's simulated time: the stream started before t0 (by however long a
+        # loaded machine took between the two calls), so it is not 0.05 · 39 from the origin.
+        last_sim_s = (t0 + 0.05 * 39 - origin) * fake.time_scale
         for sample in samples:
             mono_s = sample.stamp_ns / 1e9 - epoch_minus_mono
             sim_s = (mono_s - origin) * fake.time_scale
-            assert 0.0 <= sim_s <= 0.05 * 39 + 1e-3
+            # (the epoch − monotonic offset is read twice, here and by the publisher: a
+            # preemption between its two clock reads moves it, hence the few ms)
+            assert -3e-3 <= sim_s <= last_sim_s + 3e-3
         stamps = np.array([s.stamp_ns for s in samples])
         assert np.all(np.diff(stamps) > 0)
         assert 0.015 < float(np.median(np.diff(stamps))) / 1e9 < 0.025
