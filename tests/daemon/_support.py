@@ -10,11 +10,14 @@ import shutil
 import subprocess
 import threading
 import time
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import zenoh
-from support import CODEC, ROOT, DaemonProcess, client_session, poll, query
+from support import CODEC, ROOT, DaemonProcess, client_session, free_port, poll, query
 
 from drivers.fake import SimDevice
 from drivers.sim import SimScan
@@ -25,8 +28,10 @@ __all__ = [
     "ROOT",
     "Collector",
     "DaemonProcess",
+    "LiveDaemon",
     "client_session",
     "daemon_config",
+    "live_daemon",
     "poll",
     "query",
     "scan_of",
@@ -57,6 +62,43 @@ class Collector:
 
     def close(self) -> None:
         self.sub.undeclare()
+
+
+@dataclass
+class LiveDaemon:
+    """A running daemon, a client session on its endpoint and a collector of all its keys."""
+
+    daemon: DaemonProcess
+    endpoint: str
+    client: zenoh.Session
+    collector: Collector
+
+
+@contextmanager
+def live_daemon(
+    tmp: Path,
+    robot: str,
+    *,
+    lidar: str | None = None,
+    extra: str = "",
+    ready: Callable[[Collector], object] | None = None,
+    timeout_s: float = 20.0,
+) -> Iterator[LiveDaemon]:
+    """A daemon on the RPLIDAR at `lidar` (else the embedded sim) with `extra` configuration,
+    yielded once `ready(collector)` (default: a pose arrived); it must exit 0 when stopped."""
+    port = free_port()
+    daemon = DaemonProcess(tmp, robot, daemon_config(robot, port, port=lidar, extra=extra))
+    endpoint = f"tcp/127.0.0.1:{port}"
+    client = client_session(endpoint)
+    collector = Collector(client, f"robots/{robot}/lidarloc/**")
+    try:
+        poll(lambda: (ready or (lambda c: c.messages(Pose)))(collector), timeout_s=timeout_s)
+        yield LiveDaemon(daemon, endpoint, client, collector)
+    finally:
+        collector.close()
+        client.close()
+        rc = daemon.stop()
+        assert rc == 0, daemon.logs()[-3000:]
 
 
 def daemon_config(

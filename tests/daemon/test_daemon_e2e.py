@@ -22,6 +22,7 @@ from _support import (
     DaemonProcess,
     client_session,
     daemon_config,
+    live_daemon,
     poll,
     query,
     scan_of,
@@ -53,21 +54,11 @@ def rig(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Rig]:
     link = tmp / "lidar"
     fake = make_fake("rplidar", link=link, history=600)
     fake.start()
-    port = free_port()
-    config = daemon_config("r1", port, port=str(link), extra="[daemon]\npoints_hz = 2.0")
-    daemon = DaemonProcess(tmp, "r1", config)
-    endpoint = f"tcp/127.0.0.1:{port}"
-    client = client_session(endpoint)
-    collector = Collector(client, KEYS.all)
     try:
-        poll(lambda: collector.messages(Pose), timeout_s=20.0)
-        yield Rig(fake, daemon, endpoint, client, collector)
+        with live_daemon(tmp, "r1", lidar=str(link), extra="[daemon]\npoints_hz = 2.0") as live:
+            yield Rig(fake, live.daemon, live.endpoint, live.client, live.collector)
     finally:
-        collector.close()
-        client.close()
-        rc = daemon.stop()
         fake.stop()
-        assert rc == 0, daemon.logs()[-3000:]
 
 
 def as_pose2(pose: Pose) -> Pose2:

@@ -16,8 +16,14 @@ from dataclasses import dataclass
 
 import pytest
 import zenoh
-from _support import ROOT, Collector, DaemonProcess, client_session, daemon_config, poll, query
-from support import free_port
+from _support import (
+    ROOT,
+    Collector,
+    DaemonProcess,
+    live_daemon,
+    poll,
+    query,
+)
 
 from drivers.sim import SENSORS, default_trajectory
 from estimator.types import Pose2
@@ -38,21 +44,16 @@ class Rig:
 @pytest.fixture(scope="module")
 def rig(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Rig]:
     tmp = tmp_path_factory.mktemp("embedded-odometry")
-    port = free_port()
-    daemon = DaemonProcess(tmp, ROBOT, daemon_config(ROBOT, port))
-    client = client_session(f"tcp/127.0.0.1:{port}")
-    collector = Collector(client, KEYS.all)
     odometry: list[bytes] = []
-    sub = client.declare_subscriber(KEYS.base_odom, lambda s: odometry.append(s.payload.to_bytes()))
-    try:
-        poll(lambda: collector.messages(Pose), timeout_s=20.0)
-        yield Rig(daemon, client, collector, odometry)
-    finally:
-        sub.undeclare()
-        collector.close()
-        client.close()
-        rc = daemon.stop()
-        assert rc == 0, daemon.logs()[-3000:]
+    with live_daemon(tmp, ROBOT, ready=lambda c: True) as live:
+        sub = live.client.declare_subscriber(
+            KEYS.base_odom, lambda s: odometry.append(s.payload.to_bytes())
+        )
+        try:
+            poll(lambda: live.collector.messages(Pose), timeout_s=20.0)
+            yield Rig(live.daemon, live.client, live.collector, odometry)
+        finally:
+            sub.undeclare()
 
 
 def status(rig: Rig) -> Status:

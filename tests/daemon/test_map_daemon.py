@@ -19,7 +19,15 @@ from pathlib import Path
 
 import pytest
 import zenoh
-from _support import Collector, DaemonProcess, client_session, daemon_config, poll, query, scan_of
+from _support import (
+    Collector,
+    DaemonProcess,
+    daemon_config,
+    live_daemon,
+    poll,
+    query,
+    scan_of,
+)
 from support import ROOT, free_port
 
 from daemon.benchmarks.localise_bench import warehouse_map
@@ -51,20 +59,18 @@ def rig(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Rig]:
     sim = Simulator(default_warehouse(0), default_trajectory(), SENSORS["rplidar"], seed=0)
     fake = FakeRplidar(sim, link=link, history=600)
     fake.start()
-    port = free_port()
-    extra = f'[map]\nfile = "{map_dir}"\n'
-    daemon = DaemonProcess(tmp, ROBOT, daemon_config(ROBOT, port, port=str(link), extra=extra))
-    client = client_session(f"tcp/127.0.0.1:{port}")
-    collector = Collector(client, KEYS.all)
     try:
-        poll(lambda: [p for p in collector.messages(Pose) if p.localization], timeout_s=30.0)
-        yield Rig(fake, daemon, client, collector, map_dir)
+        with live_daemon(
+            tmp,
+            ROBOT,
+            lidar=str(link),
+            extra=f'[map]\nfile = "{map_dir}"\n',
+            ready=lambda c: [p for p in c.messages(Pose) if p.localization],
+            timeout_s=30.0,
+        ) as live:
+            yield Rig(fake, live.daemon, live.client, live.collector, map_dir)
     finally:
-        collector.close()
-        client.close()
-        rc = daemon.stop()
         fake.stop()
-        assert rc == 0, daemon.logs()[-3000:]
 
 
 def _localized(rig: Rig, since_s: float = 0.0) -> list[Pose]:

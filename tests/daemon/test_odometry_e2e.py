@@ -18,8 +18,14 @@ from dataclasses import dataclass
 
 import pytest
 import zenoh
-from _support import Collector, DaemonProcess, client_session, daemon_config, poll, query
-from support import free_port, percentile
+from _support import (
+    Collector,
+    DaemonProcess,
+    live_daemon,
+    poll,
+    query,
+)
+from support import percentile
 
 from daemon.sim_odometry import SimOdometry, sim_world_and_motion
 from drivers.fake.rplidar import FakeRplidar
@@ -50,27 +56,23 @@ def rig(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Rig]:
     sensor = dataclasses.replace(SENSORS["rplidar"])
     fake = FakeRplidar(Simulator(world, motion, sensor, seed=0), link=link, history=600)
     fake.start()
-    port = free_port()
     extra = '[odometry]\nsource = "zenoh"\n'
-    daemon = DaemonProcess(tmp, ROBOT, daemon_config(ROBOT, port, port=str(link), extra=extra))
-    client = client_session(f"tcp/127.0.0.1:{port}")
-    publisher = client.declare_publisher(
-        KEYS.base_odom, encoding=zenoh.Encoding.APPLICATION_JSON, express=True
-    )
-    odometry = SimOdometry(fake, publisher.put, rate_hz=50.0, seed=1)
-    odometry.start()
-    collector = Collector(client, KEYS.all)
     try:
-        poll(lambda: collector.messages(Pose), timeout_s=20.0)
-        yield Rig(fake, odometry, daemon, client, collector)
+        # The base starts publishing before the first pose: the daemon fuses from its start.
+        with live_daemon(tmp, ROBOT, lidar=str(link), extra=extra, ready=lambda c: True) as live:
+            publisher = live.client.declare_publisher(
+                KEYS.base_odom, encoding=zenoh.Encoding.APPLICATION_JSON, express=True
+            )
+            odometry = SimOdometry(fake, publisher.put, rate_hz=50.0, seed=1)
+            odometry.start()
+            try:
+                poll(lambda: live.collector.messages(Pose), timeout_s=20.0)
+                yield Rig(fake, odometry, live.daemon, live.client, live.collector)
+            finally:
+                odometry.stop()
+                publisher.undeclare()
     finally:
-        odometry.stop()
-        collector.close()
-        publisher.undeclare()
-        client.close()
-        rc = daemon.stop()
         fake.stop()
-        assert rc == 0, daemon.logs()[-3000:]
 
 
 def sim_time_of(fake: FakeRplidar, pose: Pose) -> float | None:

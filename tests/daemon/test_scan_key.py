@@ -16,7 +16,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 import zenoh
-from _support import ROOT, Collector, DaemonProcess, client_session, daemon_config, poll
+from _support import (
+    ROOT,
+    Collector,
+    DaemonProcess,
+    client_session,
+    daemon_config,
+    live_daemon,
+    poll,
+)
 from support import free_port
 
 from daemon.config import ConfigError, parse_config
@@ -45,21 +53,18 @@ def rig(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Rig]:
     link = tmp / "lidar"
     fake = make_fake("rplidar", link=link, history=200)
     fake.start()
-    port = free_port()
-    config = daemon_config(ROBOT, port, port=str(link), extra=f"[daemon]\nscan_hz = {SCAN_HZ}")
-    daemon = DaemonProcess(tmp, ROBOT, config)
-    endpoint = f"tcp/127.0.0.1:{port}"
-    client = client_session(endpoint)
-    collector = Collector(client, KEYS.all)
     try:
-        poll(lambda: collector.messages(Scan), timeout_s=30.0)
-        yield Rig(fake, daemon, endpoint, client, collector)
+        with live_daemon(
+            tmp,
+            ROBOT,
+            lidar=str(link),
+            extra=f"[daemon]\nscan_hz = {SCAN_HZ}",
+            ready=lambda c: c.messages(Scan),
+            timeout_s=30.0,
+        ) as live:
+            yield Rig(fake, live.daemon, live.endpoint, live.client, live.collector)
     finally:
-        collector.close()
-        client.close()
-        rc = daemon.stop()
         fake.stop()
-        assert rc == 0, daemon.logs()[-3000:]
 
 
 def revolution_of(fake: SimDevice, scan: Scan) -> SimScan:
