@@ -260,14 +260,7 @@ def _replay(
         unit="scan",
         enabled=not (args.quiet or args.json),
     )
-    log = LogReplay(
-        args.log,
-        sweep_s=args.sweep_s,
-        interlace=args.interlace,
-        stamp=args.stamp,
-        odometry=args.odometry,
-        every=args.every,
-    )
+    log = LogReplay.from_args(args)
     log.skipped = skipped
     out.log_stamps = log.log_stamps
     try:

@@ -125,14 +125,7 @@ def run(args: argparse.Namespace) -> int:
     odo_s: list[float] = []
     loc_s: list[float] = []
     hints: list[str] = []
-    log = LogReplay(
-        args.log,
-        sweep_s=args.sweep_s,
-        interlace=args.interlace,
-        stamp=args.stamp,
-        odometry=args.odometry,
-        every=args.every,
-    )
+    log = LogReplay.from_args(args)
     try:
         for item in log:
             scan = item.scan

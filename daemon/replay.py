@@ -11,6 +11,7 @@ line); the commands say so in one line.
 
 from __future__ import annotations
 
+import argparse
 import dataclasses
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -70,6 +71,19 @@ class LogReplay:
         self.tolerant = tolerant
         self.log_stamps: list[float] = []
         self.skipped: list[LogError] = []
+
+    @classmethod
+    def from_args(cls, args: argparse.Namespace) -> LogReplay:
+        """The replay `lidarloc eval` asks for (its LOG, --sweep-s, --interlace, --stamp,
+        --odometry and --every)."""
+        return cls(
+            args.log,
+            sweep_s=args.sweep_s,
+            interlace=args.interlace,
+            stamp=args.stamp,
+            odometry=args.odometry,
+            every=args.every,
+        )
 
     def __iter__(self) -> Iterator[ReplayedScan]:
         header = read_laser_offset(self.path)

@@ -19,7 +19,7 @@ import pytest
 pytest.importorskip("foxglove", reason="lidarloc[mcap] is not installed")
 pytest.importorskip("mcap_protobuf", reason="mcap-protobuf-support (test extra) is not installed")
 
-from _support import Collector, DaemonProcess, client_session, daemon_config, poll
+from _support import live_daemon
 from mcap.reader import make_reader
 from mcap_protobuf.decoder import DecoderFactory
 
@@ -204,23 +204,15 @@ def test_eval_mcap_with_a_map_adds_a_grid(tmp_path: Path) -> None:
     assert np.array_equal(data, cells)
 
 
-def test_record_writes_what_a_live_daemon_publishes(tmp_path: Path, port: int) -> None:
+def test_record_writes_what_a_live_daemon_publishes(tmp_path: Path) -> None:
     robot = "rec-01"
     # the points of two scans a second, as a monitor's robot sends them; a laser 0.2 m ahead
-    config = daemon_config(
-        robot, port, extra="[daemon]\npoints_hz = 2.0\n[lidar.mount]\nx = 0.2\nyaw = 0.1"
-    )
-    daemon = DaemonProcess(tmp_path, "daemon", config)
-    session = None
-    try:
-        endpoint = f"tcp/127.0.0.1:{port}"
-        session = client_session(endpoint)
-        seen = Collector(session, f"robots/{robot}/lidarloc/**")
-        poll(lambda: seen.messages(Pose), timeout_s=30.0)
+    extra = "[daemon]\npoints_hz = 2.0\n[lidar.mount]\nx = 0.2\nyaw = 0.1"
+    with live_daemon(tmp_path, robot, extra=extra, timeout_s=30.0) as live:
         rec = tmp_path / "live.mcap"
         with_map = _saved_map(tmp_path / "map")
         done = subprocess.run(
-            [*RECORD, str(rec), "--robot", robot, "--seconds", "3", "--connect", endpoint]
+            [*RECORD, str(rec), "--robot", robot, "--seconds", "3", "--connect", live.endpoint]
             + (["--map", str(with_map)] if with_map else []),
             cwd=ROOT,
             capture_output=True,
@@ -228,13 +220,8 @@ def test_record_writes_what_a_live_daemon_publishes(tmp_path: Path, port: int) -
             timeout=60,
         )
         time.sleep(0.2)
-        published = {p.stamp_ns: p for p in seen.messages(Pose)}
-        points = {c.stamp_ns: c.points for c in seen.messages(Corners) if c.points}
-        seen.close()
-    finally:
-        if session is not None:
-            session.close()
-        daemon.stop()
+        published = {p.stamp_ns: p for p in live.collector.messages(Pose)}
+        points = {c.stamp_ns: c.points for c in live.collector.messages(Corners) if c.points}
     assert done.returncode == 0, done.stderr
     assert f"{rec}:" in done.stdout and "from 1 robot(s)" in done.stdout
 

@@ -15,7 +15,7 @@ import pytest
 pytest.importorskip("foxglove", reason="lidarloc[mcap] is not installed")
 pytest.importorskip("mcap_protobuf", reason="mcap-protobuf-support (test extra) is not installed")
 
-from _support import ROOT, Collector, DaemonProcess, client_session, daemon_config, poll
+from _support import ROOT, live_daemon
 from test_mcap import RECORD, increasing, read_mcap, stamp_ns
 
 from daemon.mcap_out import McapRecording, equal_spacing
@@ -25,32 +25,26 @@ from protocol.messages import Pose
 from protocol.messages import Scan as ScanMessage
 
 
-def test_record_writes_every_published_scan_as_a_laser_scan(tmp_path: Path, port: int) -> None:
+def test_record_writes_every_published_scan_as_a_laser_scan(tmp_path: Path) -> None:
     robot = "rs-01"
-    config = daemon_config(robot, port, extra="[daemon]\nscan_hz = 10.0")
-    daemon = DaemonProcess(tmp_path, "daemon", config)
-    session = None
-    try:
-        endpoint = f"tcp/127.0.0.1:{port}"
-        session = client_session(endpoint)
-        seen = Collector(session, f"robots/{robot}/lidarloc/**")
-        poll(lambda: seen.messages(ScanMessage), timeout_s=30.0)
+    with live_daemon(
+        tmp_path,
+        robot,
+        extra="[daemon]\nscan_hz = 10.0",
+        ready=lambda c: c.messages(ScanMessage),
+        timeout_s=30.0,
+    ) as live:
         rec = tmp_path / "live.mcap"
         done = subprocess.run(
-            [*RECORD, str(rec), "--robot", robot, "--seconds", "3", "--connect", endpoint],
+            [*RECORD, str(rec), "--robot", robot, "--seconds", "3", "--connect", live.endpoint],
             cwd=ROOT,
             capture_output=True,
             text=True,
             timeout=60,
         )
         time.sleep(0.2)
-        published = {s.stamp_ns: s for s in seen.messages(ScanMessage)}
-        n_published_poses = len(seen.messages(Pose))
-        seen.close()
-    finally:
-        if session is not None:
-            session.close()
-        daemon.stop()
+        published = {s.stamp_ns: s for s in live.collector.messages(ScanMessage)}
+        n_published_poses = len(live.collector.messages(Pose))
     assert done.returncode == 0, done.stderr
     assert n_published_poses > 0
     channels, messages = read_mcap(rec)
