@@ -57,6 +57,12 @@ def load_daemon_map(config: Config) -> Map:
         raise ConfigError(f"map.file {config.map.file}: {exc.strerror or exc}") from None
     if not (the_map.grid.cells == OCCUPIED).any() and not the_map.has_vectors:
         raise ConfigError(f"map.file {config.map.file}: no occupied cell to localise against")
+    yaw_rad = float(the_map.grid.origin[2])
+    if yaw_rad != 0.0:
+        # map_server's origin yaw would turn the image about its lower-left pixel; like much of
+        # ROS (map_server's own docs: "many parts of the system currently ignore yaw"), the map
+        # frame here is the image's own axes, so that poses and the picture agree.
+        log.warning("map_origin_yaw_ignored", yaw_rad=yaw_rad, file=config.map.file)
     return the_map
 
 
