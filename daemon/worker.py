@@ -21,6 +21,7 @@ import numpy as np
 from daemon.frames import MountTransform
 from daemon.logging import get_logger
 from daemon.odometry import OdometryInput
+from daemon.pacing import Pacer
 from daemon.slot import LatestSlot
 from estimator import Estimator
 from estimator.scan import Scan
@@ -106,13 +107,10 @@ class Worker:
     ) -> None:
         self._robot = robot
         self._publish_scan = publish_scan if scan_hz > 0.0 else None
-        self._scan_period_s = 1.0 / scan_hz if scan_hz > 0.0 else math.inf
-        self._scan_due_s = -math.inf
-        self._scan_last_s = -math.inf
+        self._scan_pacer = Pacer(scan_hz)
         self.scan_errors = 0
         self._last_scan_error = ""
-        self._points_period_s = 1.0 / points_hz if points_hz > 0.0 else math.inf
-        self._points_due_s = -math.inf
+        self._points_pacer = Pacer(points_hz)
         self._odometry = odometry
         self._localisation = localisation  # with a map: pose in `map`, odom on its own key
         self._estimator = estimator
@@ -205,11 +203,8 @@ class Worker:
             odom_pose = self._pose_message(est, discontinuity, scan.seq)  # for the odom key
             est = self._localisation.process(scan, est)
         pose = self._pose_message(est, discontinuity, scan.seq)
-        now_s = time.monotonic()
-        points: list[tuple[float, float]] = []
-        if now_s >= self._points_due_s:
-            self._points_due_s = now_s + self._points_period_s
-            points = scan_points(scan)
+        # (paced by the scans' own stamps: an even share of them, see daemon.pacing)
+        points = scan_points(scan) if self._points_pacer.take(scan.stamp_ns * 1e-9) else []
         corners = self._corners_message(est, points)
         if self._localisation is not None:
             pose = self._localisation.map_pose(pose)
@@ -235,17 +230,8 @@ class Worker:
             return
         # Paced by the scans' own times (sensor time, steady), not by when the worker gets to
         # them: a scan that waited behind a slow one does not make the next one early.
-        t_s = scan.stamp_ns * 1e-9
-        if t_s < self._scan_last_s:  # the clock went back (a new device): start afresh
-            self._scan_due_s = -math.inf
-        self._scan_last_s = t_s
-        if t_s < self._scan_due_s:
+        if not self._scan_pacer.take(scan.stamp_ns * 1e-9):
             return
-        # The next is due one period after this one's due time (not after its stamp), and at
-        # least half a period after its stamp: never more than scan_hz a second, and a 10 Hz
-        # lidar at scan_hz = 10 sends every scan whatever the jitter of its stamps (< ½ period).
-        period_s = self._scan_period_s
-        self._scan_due_s = max(self._scan_due_s + period_s, t_s + 0.5 * period_s)
         try:
             publish(scan_message(self._robot, pose.seq, pose.stamp_ns, scan))
         except Exception as exc:  # the scan is extra: it must never cost the estimator a reset
