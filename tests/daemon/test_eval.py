@@ -11,6 +11,7 @@ from pathlib import Path
 
 import pytest
 from sick_models import LMS_INTERLACED, SICK
+from support import cli_in_process
 
 from drivers.sim.sensor import SensorModel
 from drivers.sim.simulator import Simulator
@@ -59,15 +60,15 @@ def write_sim_log(
     return log, rel
 
 
+def in_process(*args: str) -> subprocess.CompletedProcess[str]:
+    """`lidarloc eval ARGS --quiet` in this process (one test below runs the real one)."""
+    return cli_in_process("eval", *args, "--quiet")
+
+
 def run_eval(*args: str) -> dict[str, object]:
-    out = subprocess.run(
-        [sys.executable, "-m", "daemon", "eval", *args, "--json", "--quiet"],
-        capture_output=True,
-        text=True,
-        timeout=300,
-        check=True,
-    )
-    result: dict[str, object] = json.loads(out.stdout)
+    done = in_process(*args, "--json")
+    assert done.returncode == 0, done.stderr
+    result: dict[str, object] = json.loads(done.stdout)
     return result
 
 
@@ -122,12 +123,7 @@ class TestEvalOnSimulatedLog:
         """--interlace without a sweep time, or below 1, is refused with one line."""
         log, rel = write_sim_log(tmp_path, 2)
         for args in (["--interlace", "2"], ["--interlace", "0", "--sweep-s", "0.01"]):
-            proc = subprocess.run(
-                [sys.executable, "-m", "daemon", "eval", str(log), "--relations", str(rel), *args],
-                capture_output=True,
-                text=True,
-                timeout=60,
-            )
+            proc = in_process(str(log), "--relations", str(rel), *args)
             assert proc.returncode == 2, args
             assert "--interlace" in proc.stderr and "Traceback" not in proc.stderr
 
@@ -194,12 +190,7 @@ def shifted(relation: str, dt_s: float) -> str:
 
 
 def eval_proc(*args: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(
-        [sys.executable, "-m", "daemon", "eval", *args, "--quiet"],
-        capture_output=True,
-        text=True,
-        timeout=120,
-    )
+    return in_process(*args)
 
 
 class TestEvalRelations:

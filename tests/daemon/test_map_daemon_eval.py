@@ -5,11 +5,11 @@ from __future__ import annotations
 
 import json
 import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 from sick_models import SICK
+from support import cli_in_process
 
 from daemon.benchmarks.localise_bench import warehouse_map
 from drivers.sim.simulator import Simulator
@@ -46,12 +46,8 @@ def files(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path, Path]:
 
 
 def _eval(*args: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(
-        [sys.executable, "-m", "daemon", "eval", *args, *SWEEP],
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
+    """`lidarloc eval ARGS` in this process (the CLI's exit codes and lines, see support.cli)."""
+    return cli_in_process("eval", *args, *SWEEP)
 
 
 def test_global_localisation_of_a_log(files: tuple[Path, Path, Path]) -> None:

@@ -9,10 +9,12 @@ conftest. One concept per module:
     daemon.py       DaemonProcess (`python -m daemon run --config FILE`), ROOT
     zenoh_client.py client_session, query, CODEC
     stats.py        percentile
+    cli.py          cli_in_process (`lidarloc ARGS` in this process)
 """
 
 from __future__ import annotations
 
+from support.cli import cli_in_process
 from support.daemon import ROOT, DaemonProcess
 from support.polling import poll
 from support.ports import free_port
@@ -23,6 +25,7 @@ __all__ = [
     "CODEC",
     "ROOT",
     "DaemonProcess",
+    "cli_in_process",
     "client_session",
     "free_port",
     "percentile",
