@@ -17,6 +17,7 @@ frame is the first keyframe's, which is the tracker's first pose: the first pose
 
 from __future__ import annotations
 
+import functools
 import math
 import time
 from dataclasses import dataclass, field
@@ -165,6 +166,14 @@ def optimise_run(
     prm = params if params is not None else rec.estimator.params
     mp = mapping if mapping is not None else MappingParams()
     seconds: dict[str, float] = {}
+    # Verification takes the tracker's parameter groups it uses, not the whole set.
+    check = functools.partial(
+        verify,
+        registration=prm.registration,
+        matching=prm.matching,
+        covariance=prm.covariance,
+        range_sigma_m=prm.range_sigma_m,
+    )
     kfs = rec.keyframes
     n = len(kfs)
     odo = np.array([_vec(k) for k in kfs]) if n else np.zeros((0, 3))
@@ -183,7 +192,7 @@ def optimise_run(
     # 1. The chain, and each keyframe against the few before it.
     for b in range(1, n):
         x = between(odo[b - 1 : b], odo[b : b + 1])[0]
-        v = verify(kfs[b], kfs[b - 1], x, prm, vote=False, max_sigma_m=SEQUENCE_MAX_SIGMA_M)
+        v = check(kfs[b], kfs[b - 1], x, vote=False, max_sigma_m=SEQUENCE_MAX_SIGMA_M)
         # Where the tracker was lost, the edge keeps its predicted motion, as loosely as the
         # tracker held it.
         holds = not rec.lost[b]
@@ -194,7 +203,7 @@ def optimise_run(
         for a in range(max(b - 1 - mp.window, 0), b - 1):
             counts["window"] += 1
             xa = between(odo[a : a + 1], odo[b : b + 1])[0]
-            va = verify(kfs[b], kfs[a], xa, prm, vote=False)
+            va = check(kfs[b], kfs[a], xa, vote=False)
             tried.add((a, b))
             # Over a few keyframes the chain is right to centimetres: a registration that
             # lands far from it found another minimum (a repeated structure), not the place.
@@ -264,7 +273,7 @@ def optimise_run(
                     continue
                 tried.add((a, b))
                 counts[kind] += 1
-                v = verify(kfs[b], kfs[a], x, prm)
+                v = check(kfs[b], kfs[a], x, loop=True)
                 # A neighbour on the estimate must be found near where the estimate puts it.
                 if v.accepted and (kind == "place" or _agrees(x, v.x, mp.near_m, mp.near_jump_rad)):
                     counts[f"{kind}_ok"] += 1

@@ -4,8 +4,17 @@ Every edge of the pose graph — the tracker's chain, a nearby keyframe, a loop-
 from pose proximity or from place recognition — is measured the same way: one keyframe's points
 are registered against the other's line index by the estimator's own point-to-line solver
 (`estimator.registration.register`), from a few starts. A candidate is kept only if the
-registration explains most of the points tightly and constrains all three directions: a
-closure along a featureless corridor could slide anywhere and would pull the graph with it.
+registration explains most of the points tightly.
+
+A loop closure's guess comes from a drifted estimate, and the place may repeat (doors, bays,
+racks at a regular pitch): the minimum nearest the guess can be an alias of the right one, and
+neighbouring closures from the same guess then agree on it. So a loop closure that does not
+explain the scan outright is searched for over a grid of starts around the guess; the best
+supported minimum wins, and a second minimum nearly as well supported that the first one's
+information cannot explain makes the place ambiguous (rejected). A corridor closure — walls
+that fix the heading and the cross-axis but not where along the axis — is kept with the axis
+left free: it is what closes the heading of a long loop through corridors (measured: the ACES
+log, all corridors, has no other way to close its loops).
 
 The information matrix of the points alone assumes their errors independent, which the
 errors of one scan (one deskew, one calibration) are not: it is scaled by `INFO_SCALE` and
@@ -16,6 +25,7 @@ sequence and closure edges alike.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -23,19 +33,29 @@ import numpy as np
 from estimator.covariance import LEVER_SCALE, covariance_from_information, eigen
 from estimator.features import Features
 from estimator.keyframe import Keyframe
+from estimator.mapping.graph import CHI2_3DOF_999
 from estimator.matching import rotation_from_lines
-from estimator.params import RobustParams
+from estimator.params import CovarianceParams, MatchParams, RegistrationParams
 from estimator.registration import CornerTerms, Registration, register
 from estimator.scan import FloatArray
 
-# A verified closure matches at least this share of the query's points ...
-MIN_OVERLAP = 0.6
-# ... with a weighted RMS point-to-line residual at most this ...
+# A verified closure matches at least this share of the query's points (two 180° scans of one
+# place taken 45° apart share about three quarters of their view) ...
+MIN_OVERLAP = 0.5
+# ... with a weighted RMS point-to-line residual at most this.
 MAX_RESIDUAL_M = 0.03
-# ... and information in every direction at least this share of the strongest (rotation at
-# the covariance's lever of 1 m): a corridor closure, free along the axis where doors and bays
-# repeat, is no closure (measured: accepting them with the axis left free costs Intel 8 mm).
+# A direction with less information than this share of the strongest (rotation at the
+# covariance's lever of 1 m) is unseen: a sequence or window edge must see all three, a loop
+# closure is kept with it left free (the degenerate standard deviation).
 MIN_INFORMATION_RATIO = 0.02
+# A loop closure's search for the right minimum: starts on a grid of this pitch within this
+# radius of the guess (the solver's first, widest steps only, then the best few finish) ...
+SEARCH_RADIUS_M = 1.0
+SEARCH_STEP_M = 0.25
+SEARCH_FINISH = 3
+# ... and the place is ambiguous when a second minimum, incompatible with the best at its
+# information (χ², 3 dof, 99.9 %), has at least this share of its support.
+AMBIGUITY = 0.9
 # The points' information is optimistic by about this factor (correlated errors within a scan).
 INFO_SCALE = 0.1
 # Model noise of any registered edge: its floor.
@@ -61,6 +81,7 @@ class Verified:
         residual_m: weighted RMS point-to-line residual.
         min_ratio: weakest direction's information relative to the strongest.
         accepted: it passes the closure tests.
+        ambiguous: another minimum explains the scan nearly as well (not accepted).
     """
 
     x: FloatArray
@@ -69,69 +90,133 @@ class Verified:
     residual_m: float
     min_ratio: float
     accepted: bool
+    ambiguous: bool = False
 
 
-def query_points(features: Features, params: RobustParams) -> FloatArray:
+def query_points(features: Features, registration: RegistrationParams) -> FloatArray:
     """The query side of a registration, thinned as the tracker thins it."""
     xy = features.xy
-    return xy[:: -(-xy.shape[0] // params.registration.max_query_points)] if xy.shape[0] else xy
+    return xy[:: -(-xy.shape[0] // registration.max_query_points)] if xy.shape[0] else xy
 
 
 def verify(
     query: Keyframe,
     ref: Keyframe,
     x0: FloatArray,
-    params: RobustParams,
+    registration: RegistrationParams,
+    matching: MatchParams,
+    covariance: CovarianceParams,
+    range_sigma_m: float,
     *,
     vote: bool = True,
     max_sigma_m: float | None = None,
+    loop: bool = False,
 ) -> Verified:
     """Register `query`'s points against `ref`'s index from `x0` (query in ref's frame).
 
     With `vote`, the walls' rotation vote around `x0` is a second start (an initial guess from
-    a drifted pose graph may be a few degrees off, outside the solver's basin).
+    a drifted pose graph may be a few degrees off, outside the solver's basin). A `loop`
+    closure is searched for around `x0` when no start explains the scan outright, and may
+    leave a corridor's axis free (see the module doc). It takes the tracker's parameter groups
+    it uses (the registration, the rotation vote, the covariance) and its range noise.
     """
-    pts = query_points(query.features, params)
+    pts = query_points(query.features, registration)
     prior_info = np.diag([PRIOR_SIGMA_M**-2, PRIOR_SIGMA_M**-2, PRIOR_SIGMA_RAD**-2])
-    starts = [np.asarray(x0, dtype=float)]
-    if vote:
-        voted = starts[0].copy()
-        voted[2] = rotation_from_lines(
-            query.features.lines, ref.features.lines, float(x0[2]), params.matching
-        )
-        if abs(voted[2] - x0[2]) > params.matching.rotation_sigma_rad:
-            starts.insert(0, voted)
-    best: Registration | None = None
-    for x_start in starts:
-        reg = register(
+
+    def run(x_start: FloatArray, steps: range | None = None) -> Registration:
+        return register(
             pts,
             ref.index,
             x_start,
             x_start,
             prior_info,
             _NO_CORNERS,
-            params.registration,
-            params.range_sigma_m,
+            registration,
+            range_sigma_m,
+            steps,
         )
+
+    starts = [np.asarray(x0, dtype=float)]
+    if vote:
+        voted = starts[0].copy()
+        voted[2] = rotation_from_lines(
+            query.features.lines, ref.features.lines, float(x0[2]), matching
+        )
+        if abs(voted[2] - x0[2]) > matching.rotation_sigma_rad:
+            starts.insert(0, voted)
+    best: Registration | None = None
+    for x_start in starts:
+        reg = run(x_start)
         if best is None or reg.support > best.support:
             best = reg
-        if reg.matched >= params.registration.good_overlap * reg.queried:
+        if _explains(reg, registration):
             break
     assert best is not None
-    return judge(best, params, max_sigma_m)
+    if loop and not _explains(best, registration):
+        best, rival = _search(run, best, registration, covariance, range_sigma_m)
+        if rival is not None:
+            v = judge(best, covariance, range_sigma_m, max_sigma_m, loop)
+            return Verified(v.x, v.info, v.overlap, v.residual_m, v.min_ratio, False, True)
+    return judge(best, covariance, range_sigma_m, max_sigma_m, loop)
 
 
-def judge(reg: Registration, params: RobustParams, max_sigma_m: float | None = None) -> Verified:
-    """The verdict on a registration, and its information for the graph."""
+def _explains(reg: Registration, registration: RegistrationParams) -> bool:
+    return reg.matched >= registration.good_overlap * reg.queried
+
+
+def _search(
+    run: Callable[[FloatArray, range | None], Registration],
+    first: Registration,
+    registration: RegistrationParams,
+    covariance: CovarianceParams,
+    range_sigma_m: float,
+) -> tuple[Registration, Registration | None]:
+    """The best supported minimum on a grid of starts around `first`'s, and a rival: another
+    minimum nearly as well supported that the best one's information cannot explain (or
+    None)."""
+    k = int(SEARCH_RADIUS_M / SEARCH_STEP_M)
+    offsets = np.arange(-k, k + 1) * SEARCH_STEP_M
+    grid = np.array([(dx, dy) for dx in offsets for dy in offsets if math.hypot(dx, dy) > 0])
+    grid = grid[np.hypot(grid[:, 0], grid[:, 1]) <= SEARCH_RADIUS_M + 1e-9]
+    wide = range(registration.multistart_iterations)
+    coarse = [run(first.x + np.array([dx, dy, 0.0]), wide) for dx, dy in grid.tolist()]
+    coarse.sort(key=lambda r: r.support, reverse=True)
+    found = [first] + [run(r.x, None) for r in coarse[:SEARCH_FINISH]]
+    found.sort(key=lambda r: r.support, reverse=True)
+    top = found[0]
+    info = edge_information(
+        top.info_geometry, top.residual_m, covariance, range_sigma_m, free_ratio=True
+    )
+    for other in found[1:]:
+        if other.support < AMBIGUITY * top.support:
+            break
+        d = other.x - top.x
+        d[2] = math.remainder(d[2], math.tau)
+        if float(d @ info @ d) > CHI2_3DOF_999:
+            return top, other
+    return top, None
+
+
+def judge(
+    reg: Registration,
+    covariance: CovarianceParams,
+    range_sigma_m: float,
+    max_sigma_m: float | None = None,
+    loop: bool = False,
+) -> Verified:
+    """The verdict on a registration, and its information for the graph (a `loop` closure's
+    unseen directions left free rather than refused)."""
     overlap = reg.matched / max(reg.queried, 1)
-    info = edge_information(reg.info_geometry, reg.residual_m, params, max_sigma_m)
+    info = edge_information(
+        reg.info_geometry, reg.residual_m, covariance, range_sigma_m, max_sigma_m, loop
+    )
     lam, _ = eigen(reg.info_geometry)
     ratio = float(lam[0] / lam[-1]) if lam[-1] > 0 else 0.0
     accepted = (
         bool(np.all(np.isfinite(reg.x)))
         and overlap >= MIN_OVERLAP
         and reg.residual_m <= MAX_RESIDUAL_M
-        and ratio >= MIN_INFORMATION_RATIO
+        and (loop or ratio >= MIN_INFORMATION_RATIO)
     )
     return Verified(reg.x, info, overlap, reg.residual_m, ratio, accepted)
 
@@ -139,26 +224,33 @@ def judge(reg: Registration, params: RobustParams, max_sigma_m: float | None = N
 def edge_information(
     info_geometry: FloatArray,
     residual_m: float,
-    params: RobustParams,
+    covariance: CovarianceParams,
+    range_sigma_m: float,
     max_sigma_m: float | None = None,
+    free_ratio: bool = False,
 ) -> FloatArray:
     """The graph information of a registration: the points' information at their measured
     noise, scaled for correlation, degenerate directions loosened, plus the model floor.
+
+    With `free_ratio`, every direction weaker than `MIN_INFORMATION_RATIO` of the strongest
+    is loosened (a corridor closure's axis), not only the estimator's numerically degenerate
+    ones: a weak direction's inverse is where repeated structure puts the solution, not a
+    measurement.
 
     `max_sigma_m` caps every direction's standard deviation (rotation at the 1 m lever): a
     sequence edge is also the tracker's motion prediction, which no corridor makes
     arbitrarily uncertain.
     """
     if not np.all(np.isfinite(info_geometry)) or not np.any(info_geometry):
-        cv = params.covariance
+        cv = covariance
         cov = np.diag([cv.lost_sigma_m**2, cv.lost_sigma_m**2, cv.lost_sigma_rad**2])
         return np.asarray(np.linalg.inv(cov))
-    noise = max(residual_m / params.range_sigma_m, 1.0)
+    noise = max(residual_m / range_sigma_m, 1.0)
     cov, _ = covariance_from_information(
         info_geometry * INFO_SCALE,
         noise,
-        params.covariance.degenerate_ratio,
-        params.covariance.degenerate_sigma_m,
+        MIN_INFORMATION_RATIO if free_ratio else covariance.degenerate_ratio,
+        covariance.degenerate_sigma_m,
     )
     if max_sigma_m is not None:
         cov_s = cov * LEVER_SCALE[:, None] * LEVER_SCALE[None, :]
