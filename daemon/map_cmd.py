@@ -107,10 +107,15 @@ def run(args: argparse.Namespace) -> int:
     tracked_s = time.perf_counter() - started
     from estimator.mapping.builder import optimise_run
     from estimator.mapping.products import make_map
+    from estimator.mapping.raster import GridTooLarge
     from maps import MapError, save_map
 
     slam = optimise_run(recorder)
-    the_map = make_map(slam, recorder, resolution_m=args.resolution)
+    try:
+        the_map = make_map(slam, recorder, resolution_m=args.resolution)
+    except GridTooLarge as exc:
+        print(f"lidarloc map build: {exc}", file=sys.stderr)
+        return 1
     try:
         save_map(args.out, the_map)
     except MapError as exc:

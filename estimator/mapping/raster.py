@@ -21,6 +21,16 @@ from estimator.scan import FloatArray
 OCCUPIED_SHARE = 0.3
 # Flush the accumulated cell indices to the counters every this many samples (memory).
 _BATCH = 4_000_000
+# No 2D lidar's beam that a grid can use is longer: a corrupt range (a capture replayed under
+# load once gave points 16 km out) would otherwise make the grid kilometres wide.
+MAX_BEAM_M = 100.0
+# The largest grid made (a 1 km × 500 m site at 5 cm): beyond it the map's extent is an error
+# (a keyframe far from the rest), said in one line rather than an out-of-memory failure.
+MAX_CELLS = 200_000_000
+
+
+class GridTooLarge(ValueError):
+    """The keyframes and their beams span more than `MAX_CELLS` cells."""
 
 
 def to_map_frame(pose: FloatArray, xy: FloatArray) -> FloatArray:
@@ -38,13 +48,25 @@ def rasterise(
     margin_m: float = 1.0,
 ) -> OccupancyGrid:
     """The occupancy grid seen from keyframes at `poses` (k, 3) with their points (laser
-    frame, one (p_i, 2) array each), aligned with the map frame's axes."""
-    world = [to_map_frame(p, xy) for p, xy in zip(poses, points, strict=True)]
+    frame, one (p_i, 2) array each), aligned with the map frame's axes; beams longer than
+    `MAX_BEAM_M` are left out.
+
+    Raises:
+        GridTooLarge: the grid would have more than `MAX_CELLS` cells.
+    """
+    near = [xy[np.hypot(xy[:, 0], xy[:, 1]) <= MAX_BEAM_M] for xy in points]
+    world = [to_map_frame(p, xy) for p, xy in zip(poses, near, strict=True)]
     every = np.concatenate([*world, poses[:, :2]]) if world else np.zeros((1, 2))
     lo = np.floor((every.min(axis=0) - margin_m) / resolution_m) * resolution_m
     hi = every.max(axis=0) + margin_m
     cols, rows = (np.ceil((hi - lo) / resolution_m).astype(int) + 1).tolist()
     size = rows * cols
+    if size > MAX_CELLS:
+        w_m, h_m = (hi - lo).tolist()
+        raise GridTooLarge(
+            f"the keyframes span {w_m:.0f} × {h_m:.0f} m, more than {MAX_CELLS:.0e} cells at "
+            f"{resolution_m} m (a keyframe far from the others: a broken log or tracking)"
+        )
     hits = np.zeros(size, dtype=np.int64)
     passes = np.zeros(size, dtype=np.int64)
     pending_hit: list[np.ndarray] = []
