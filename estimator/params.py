@@ -191,6 +191,17 @@ class MotionParams:
             velocity without bound).
         period_clip: one time gap moves the tracked scan period at most to these multiples of
             it (a dropped scan, a stamp burst then moves it little).
+        odometry_noise_rate: the wheels' noise is learnt from their disagreement with confident
+            lidar steps over about 1 / this many scans ...
+        odometry_noise_clip: ... each scan's squared normalised disagreement counting at most
+            this much (the noise model's variance is multiplied by the average, never below 1).
+        odometry_weak_sigmas: with the wheels fused, a step along a weakly seen direction off
+            their path is a wrong minimum only beyond the acceleration limit plus this many of
+            the wheels' own (learnt) σ along it: they are a measurement, not a guess, and may be
+            what is wrong (a slip, an encoder that counts reversing as forward).
+        odometry_doubt: while the wheels' learnt noise is at least this multiple of the model
+            (in translation or rotation), the constant-velocity guess competes with theirs as a
+            start of the registration.
     """
 
     odometry_gate_chi2: float = 16.3
@@ -200,6 +211,10 @@ class MotionParams:
     max_accel_mps2: float = 3.0
     coast_damping: float = 0.5
     period_clip: tuple[float, float] = (0.5, 2.0)
+    odometry_noise_rate: float = 0.1
+    odometry_noise_clip: float = 100.0
+    odometry_weak_sigmas: float = 3.0
+    odometry_doubt: float = 4.0
 
 
 @dataclass(frozen=True, slots=True)

@@ -75,6 +75,8 @@ class Prediction:
         cov: (3, 3) covariance of `rel`: what the pose falls back on where the scan sees
             nothing (a corridor's axis) or is rejected.
         odometry: the prediction is the wheel odometry's (else constant velocity).
+        step_cov: (3, 3) the noise model's covariance of the wheels' `motion` (nominal, not
+            learnt), against which their disagreement with the lidar is measured.
     """
 
     pose: Pose2
@@ -84,6 +86,7 @@ class Prediction:
     info: FloatArray
     cov: FloatArray
     odometry: bool
+    step_cov: FloatArray | None = None
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -164,6 +167,11 @@ class RobustEstimator:
         # The wheels' scale as the lidar measures it (x, y, θ): a 2 % error in the deskew is
         # millimetres, but the same millimetres every scan, and so a drift.
         self._odometry_scale = np.ones(3)
+        # The wheels' noise as the lidar measures it: variance multipliers of the noise model
+        # (translation, rotation), learnt from their disagreement with confident lidar solves
+        # (`_learn_odometry_noise`). One noise model cannot fit every robot's wheels, nor the
+        # same wheels on carpet and on tiles; wheels that keep disagreeing weigh less.
+        self._odometry_noise = np.ones(2)
 
     def reset(self, pose: Pose2 = Pose2()) -> None:  # noqa: B008 (Pose2 is frozen)
         """Forget the keyframe and the motion; continue from `pose` at the next scan."""
@@ -185,9 +193,11 @@ class RobustEstimator:
         """Register `scan` and return the pose after it (never raises on bad data, never NaN).
 
         `odometry`, the robot's wheel odometry, is fused where it covers the scan's time:
-        its increment since the keyframe is a term of the solve weighed by its noise model,
-        its motion during the sweep deskews the beams, and where it and the lidar disagree
-        beyond both uncertainties the lidar is settled or rejected for this scan (`_settle`).
+        its increment since the keyframe is a term of the solve weighed by its noise model
+        (at the noise learnt from the wheels' disagreement with confident lidar steps,
+        `_learn_odometry_noise`), its motion during the sweep deskews the beams, and where it
+        and the lidar disagree beyond both uncertainties the lidar is settled or rejected for
+        this scan (`_settle`).
         """
         started = time.perf_counter()
         estimate = self._update(scan, odometry)
@@ -211,6 +221,16 @@ class RobustEstimator:
         start = kf.pose.between(pred.start)
         pairs = self._match_corners(feats, kf, start)
         starts = self._starts(feats, kf, start, pred.motion, pairs)
+        if pred.odometry and self._odometry_noise.max() >= self.params.motion.odometry_doubt:
+            # Wheels can be wrong for seconds (a slipping or reversed encoder): while they are
+            # in doubt the lidar's own constant-velocity guess competes as a start, so that the
+            # scan, not the wheels, decides which basin it is in when the first start does not
+            # explain it well. (Always, it would cost where the guess is poor: large motion.)
+            guess = kf.pose.between(self._pose.compose(self._motion.predict(scan.stamp_ns)))
+            gate_m = self.params.registration.gate_m[1]
+            rot = self.params.matching.rotation_sigma_rad
+            if not any(_close(guess, x, gate_m, rot) for x in starts):
+                starts.append(self._voted(feats, kf, guess))
         fit = self._register(feats.xy, kf, starts, pred, pairs)
         # (A velocity the wheels measured stands; a guessed one the scan may correct.)
         redeskewed = None if measured else self._redeskew(raw, tau, velocity, fit, kf, pred, pairs)
@@ -221,6 +241,8 @@ class RobustEstimator:
         sol = self._constrained(fit, eigen(fit.info_geometry), pred)
         sol = self._vetted(sol, kf, pred, feats.xy, pairs)
         pose, cov = self._in_odom(kf, sol)
+        if pred.odometry and not (sol.rejected or sol.degenerate):
+            self._learn_odometry_noise(self._pose.between(pose), pred, sol.fit)
         kf_velocity = velocity if redeskewed is not None else None
         self._renew_keyframe(scan, spacing, sol, pose, cov, feats, raw, tau, kf_velocity)
         return self._accept(
@@ -249,16 +271,25 @@ class RobustEstimator:
             x_odo = odometry.laser_between(kf.stamp_ns, stamp_ns) if kf is not None else None
             step = odometry.laser_between(last_stamp_ns, stamp_ns)
             if kf is not None and x_odo is not None and step is not None:
-                cov = odometry.covariance(x_odo)
+                cov = self._odometry_cov(odometry, x_odo)
                 start = self._pose.compose(step)
                 return Prediction(
-                    kf.pose.compose(x_odo), start, step, x_odo, _inverse3(cov), cov, True
+                    kf.pose.compose(x_odo),
+                    start,
+                    step,
+                    x_odo,
+                    _inverse3(cov),
+                    cov,
+                    True,
+                    odometry.covariance(step),
                 )
             if step is not None:
                 pose = self._pose.compose(step)
-                cov = self._rel_cov + odometry.covariance(step)
+                cov = self._rel_cov + self._odometry_cov(odometry, step)
                 rel = kf.pose.between(pose) if kf is not None else None
-                return Prediction(pose, pose, step, rel, _inverse3(cov), cov, True)
+                return Prediction(
+                    pose, pose, step, rel, _inverse3(cov), cov, True, odometry.covariance(step)
+                )
         motion = self._motion.predict(stamp_ns)
         pose = self._pose.compose(motion)
         rel = kf.pose.between(pose) if kf is not None else None
@@ -486,6 +517,12 @@ class RobustEstimator:
             # ends pulling a corridor's axis into a wrong minimum).
             dt = self._motion.period_s(self._stamp_ns or 0) or 0.1
             limit = mo.max_accel_mps2 * dt * dt + 10.0 * prm.range_sigma_m
+            if pred.odometry:
+                # The wheels are a measurement, not a guess: a step off them within their own
+                # (learnt) uncertainty may be motion they missed (a slip, a reversed encoder).
+                cov_u = pred.cov * LEVER_SCALE[:, None] * LEVER_SCALE[None, :]
+                sigma = np.sqrt(np.einsum("ik,ij,jk->k", weak, cov_u, weak))
+                limit = limit + mo.odometry_weak_sigmas * sigma
             weak = weak[:, (ratio <= cv.unseen_ratio) | (np.abs(weak.T @ d) > limit)]
         rel = fit.rel
         if weak.shape[1]:
@@ -810,6 +847,27 @@ class RobustEstimator:
         if abs(wheels.theta_rad) > math.radians(0.5):
             ratio = min(max(lidar.theta_rad / wheels.theta_rad, 0.8), 1.25)
             self._odometry_scale[2] += ODOMETRY_SCALE_RATE * (ratio - self._odometry_scale[2])
+
+    def _odometry_cov(self, odometry: OdometryTrack, increment: Pose2) -> FloatArray:
+        """The covariance of a wheel increment: the noise model's, at the noise learnt."""
+        g = np.sqrt(self._odometry_noise[[0, 0, 1]])
+        return np.asarray(odometry.covariance(increment) * np.outer(g, g))
+
+    def _learn_odometry_noise(self, lidar: Pose2, pred: Prediction, fit: Fit) -> None:
+        """Track how far the wheels' step and a confident lidar step (one that matched the
+        keyframe well) disagree, in units of the noise model: an average of the squared
+        normalised difference, per translation and rotation, each scan's share clipped (one
+        wrong minimum is not the wheels' noise) and never below the model (the lidar's own
+        error is in the difference too)."""
+        mo = self.params.motion
+        if pred.step_cov is None or fit.matched < self.params.keyframes.min_overlap * fit.queried:
+            return
+        wheels, var = pred.motion, np.diag(pred.step_cov)
+        e_t = ((lidar.x_m - wheels.x_m) ** 2 + (lidar.y_m - wheels.y_m) ** 2) / (2.0 * var[0])
+        e_r = math.remainder(lidar.theta_rad - wheels.theta_rad, math.tau) ** 2 / var[2]
+        sample = np.minimum([e_t, e_r], mo.odometry_noise_clip)
+        self._odometry_noise += mo.odometry_noise_rate * (sample - self._odometry_noise)
+        np.maximum(self._odometry_noise, 1.0, out=self._odometry_noise)
 
     def _keyframe_stamp_ns(self) -> int:
         return self._keyframe.stamp_ns if self._keyframe is not None else self._stamp_ns or 0
