@@ -193,8 +193,16 @@ class MotionParams:
             it (a dropped scan, a stamp burst then moves it little).
         odometry_noise_rate: the wheels' noise is learnt from their disagreement with confident
             lidar steps over about 1 / this many scans ...
+        odometry_distrust_rate: ... and a scan's disagreement beyond `odometry_doubt` times the
+            average (and the model) moves it by this share at once (trust is lost faster than
+            it is gained) ...
         odometry_noise_clip: ... each scan's squared normalised disagreement counting at most
-            this much (the noise model's variance is multiplied by the average, never below 1).
+            this much (the noise model's variance is multiplied by the average) ...
+        odometry_noise_floor: ... never below this: wheels learnt to be better than the model
+            (a default wide enough for any base) are trusted up to 1 / √this times more ...
+        odometry_confirm_share: ... and never below this share of the lidar's own variance in
+            the same units (averaged likewise): a few dozen differences cannot tell a wheel
+            noise much below the lidar's from none.
         odometry_weak_sigmas: with the wheels fused, a step along a weakly seen direction off
             their path is a wrong minimum only beyond the acceleration limit plus this many of
             the wheels' own (learnt) σ along it: they are a measurement, not a guess, and may be
@@ -212,7 +220,10 @@ class MotionParams:
     coast_damping: float = 0.5
     period_clip: tuple[float, float] = (0.5, 2.0)
     odometry_noise_rate: float = 0.1
+    odometry_distrust_rate: float = 0.3
     odometry_noise_clip: float = 100.0
+    odometry_noise_floor: float = 1e-4
+    odometry_confirm_share: float = 0.1
     odometry_weak_sigmas: float = 3.0
     odometry_doubt: float = 4.0
 

@@ -75,8 +75,9 @@ class Prediction:
         cov: (3, 3) covariance of `rel`: what the pose falls back on where the scan sees
             nothing (a corridor's axis) or is rejected.
         odometry: the prediction is the wheel odometry's (else constant velocity).
-        step_cov: (3, 3) the noise model's covariance of the wheels' `motion` (nominal, not
-            learnt), against which their disagreement with the lidar is measured.
+        model_cov: (3, 3) the noise model's covariance of the wheels' `rel` (nominal, not
+            learnt), against which their disagreement with the lidar is measured (None where
+            `rel` is not the wheels' own increment since the keyframe).
     """
 
     pose: Pose2
@@ -86,7 +87,7 @@ class Prediction:
     info: FloatArray
     cov: FloatArray
     odometry: bool
-    step_cov: FloatArray | None = None
+    model_cov: FloatArray | None = None
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -172,6 +173,16 @@ class RobustEstimator:
         # (`_learn_odometry_noise`). One noise model cannot fit every robot's wheels, nor the
         # same wheels on carpet and on tiles; wheels that keep disagreeing weigh less.
         self._odometry_noise = np.ones(2)
+        # The lidar's variance in the same units (translation, rotation), averaged the same way:
+        # how small a wheel noise the lidar can confirm.
+        self._odometry_resolution = np.ones(2)
+        # How well that scale is known (variances of the per-step ratios' average, x and θ), and
+        # the error a scale known only that well has accumulated along the path since the reset
+        # (a covariance in odom, `_drift_cov`): shared by consecutive scans, it adds up faster
+        # than the chain of keyframe covariances can express, and is published on top of it.
+        self._odometry_scale_var = np.zeros(2)
+        self._scale_drift = np.zeros((3, 3))  # a covariance of (x, y, θ) in odom
+        self._scale_run = np.zeros(2)  # the motion still correlated with the scale's error
 
     def reset(self, pose: Pose2 = Pose2()) -> None:  # noqa: B008 (Pose2 is frozen)
         """Forget the keyframe and the motion; continue from `pose` at the next scan."""
@@ -182,6 +193,8 @@ class RobustEstimator:
         self._cov = np.zeros((3, 3))
         self._rel_cov = np.zeros((3, 3))
         self._unseen_since_ns = None
+        self._scale_drift = np.zeros((3, 3))
+        self._scale_run = np.zeros(2)
 
     def finish(self) -> None:
         """Build the index of a keyframe the last update made: work the next update would
@@ -242,7 +255,14 @@ class RobustEstimator:
         sol = self._vetted(sol, kf, pred, feats.xy, pairs)
         pose, cov = self._in_odom(kf, sol)
         if pred.odometry and not (sol.rejected or sol.degenerate):
-            self._learn_odometry_noise(self._pose.between(pose), pred, sol.fit)
+            alone = self._lidar_alone(sol.fit, pred)
+            if alone is not None:
+                self._learn_odometry_noise(
+                    odometry, pred, sol.fit, *alone, fused=self._pose.between(pose)
+                )
+                self._learn_odometry_scale(
+                    self._pose.between(kf.pose.compose(_pose(alone[0]))), pred.motion
+                )
         kf_velocity = velocity if redeskewed is not None else None
         self._renew_keyframe(scan, spacing, sol, pose, cov, feats, raw, tau, kf_velocity)
         return self._accept(
@@ -270,6 +290,8 @@ class RobustEstimator:
             # the registration estimates, with the noise of that whole increment.
             x_odo = odometry.laser_between(kf.stamp_ns, stamp_ns) if kf is not None else None
             step = odometry.laser_between(last_stamp_ns, stamp_ns)
+            # At the scale the lidar measures them at: a 2 % scale error is a drift of 2 %.
+            x_odo, step = self._scaled(x_odo), self._scaled(step)
             if kf is not None and x_odo is not None and step is not None:
                 cov = self._odometry_cov(odometry, x_odo)
                 start = self._pose.compose(step)
@@ -281,15 +303,13 @@ class RobustEstimator:
                     _inverse3(cov),
                     cov,
                     True,
-                    odometry.covariance(step),
+                    odometry.covariance(x_odo),
                 )
             if step is not None:
                 pose = self._pose.compose(step)
                 cov = self._rel_cov + self._odometry_cov(odometry, step)
                 rel = kf.pose.between(pose) if kf is not None else None
-                return Prediction(
-                    pose, pose, step, rel, _inverse3(cov), cov, True, odometry.covariance(step)
-                )
+                return Prediction(pose, pose, step, rel, _inverse3(cov), cov, True)
         motion = self._motion.predict(stamp_ns)
         pose = self._pose.compose(motion)
         rel = kf.pose.between(pose) if kf is not None else None
@@ -646,12 +666,11 @@ class RobustEstimator:
         if not (pose.is_finite() and np.all(np.isfinite(cov))):
             return self._coast(scan, pred)
         step = self._pose.between(pose)
-        if pred.odometry and not rejected and not degenerate:
-            self._learn_odometry_scale(step, pred.motion)
         self._motion.update(step, scan.stamp_ns)
         velocity = self._motion.velocity
         self._pose = pose
         self._cov = cov
+        published = cov + self._drift_cov(step, pred, pose.theta_rad)
         c = feats.corners
         flags = np.zeros(len(c), dtype=bool)
         if matched is not None:
@@ -667,7 +686,7 @@ class RobustEstimator:
             stamp_ns=scan.stamp_ns,
             pose=pose,
             velocity=velocity,
-            covariance=cov,
+            covariance=published,
             corners_seen=len(c),
             corners_matched=int(flags.sum()),
             residual_m=residual_m if math.isfinite(residual_m) else 0.0,
@@ -700,6 +719,7 @@ class RobustEstimator:
                 self._kf_cov = cov
         if not np.all(np.isfinite(cov)):
             cov = np.diag([1e6, 1e6, 1e6])
+        published = cov + self._drift_cov(self._pose.between(predicted), pred, self._pose.theta_rad)
         self._pose = predicted
         self._cov = cov
         velocity = self._motion.velocity
@@ -709,7 +729,7 @@ class RobustEstimator:
             stamp_ns=scan.stamp_ns,
             pose=predicted,
             velocity=velocity,
-            covariance=cov,
+            covariance=published,
             degenerate=True,
             updated=False,
             odometry_fused=pred.odometry,
@@ -783,7 +803,13 @@ class RobustEstimator:
         p_u = pred.info / scale[:, None] / scale[None, :]  # P in the scaled coordinates
         e_u = e * scale
         d = v.T @ e_u + (v.T @ (p_u @ e_u)) / lam_s
-        cov_u = pred.cov * scale[:, None] * scale[None, :]
+        # Rejecting the lidar is drastic: the wheels are judged at their model's noise at least,
+        # whatever they were learnt to be (trust gained on straights is lost in the next slip).
+        cov = pred.cov
+        if pred.model_cov is not None:
+            g = np.sqrt(np.maximum(self._odometry_noise[[0, 0, 1]], 1.0))
+            cov = pred.model_cov * np.outer(g, g)
+        cov_u = cov * scale[:, None] * scale[None, :]
         s_k = np.diag(noise * noise / lam_s) + v.T @ cov_u @ v
         chi2 = float(d @ np.linalg.solve(s_k, d))
         return chi2 > prm.motion.odometry_gate_chi2
@@ -839,35 +865,153 @@ class RobustEstimator:
         )
 
     def _learn_odometry_scale(self, lidar: Pose2, wheels: Pose2) -> None:
-        """Track the ratio of the lidar's step to the wheels' (slowly, where both moved)."""
+        """Track the ratio of the lidar alone's step to the wheels' raw one (slowly, where both
+        moved); `wheels` is their step at the scale learnt so far."""
+        sc, var = self._odometry_scale, self._odometry_scale_var
+        rate = ODOMETRY_SCALE_RATE
         dist = math.hypot(wheels.x_m, wheels.y_m)
         if dist > 0.02:
-            ratio = min(max(math.hypot(lidar.x_m, lidar.y_m) / dist, 0.8), 1.25)
-            self._odometry_scale[:2] += ODOMETRY_SCALE_RATE * (ratio - self._odometry_scale[0])
+            ratio = min(max(math.hypot(lidar.x_m, lidar.y_m) / dist, 0.8), 1.25) * sc[0]
+            # (An average over about 1 / rate samples: its variance is the samples' times that
+            # share, rate / (2 − rate) for an exponential one.)
+            var[0] += rate * ((ratio - sc[0]) ** 2 * rate / (2.0 - rate) - var[0])
+            sc[:2] += rate * (ratio - sc[0])
         if abs(wheels.theta_rad) > math.radians(0.5):
-            ratio = min(max(lidar.theta_rad / wheels.theta_rad, 0.8), 1.25)
-            self._odometry_scale[2] += ODOMETRY_SCALE_RATE * (ratio - self._odometry_scale[2])
+            ratio = min(max(lidar.theta_rad / wheels.theta_rad, 0.8), 1.25) * sc[2]
+            var[1] += rate * ((ratio - sc[2]) ** 2 * rate / (2.0 - rate) - var[1])
+            sc[2] += rate * (ratio - sc[2])
+        np.clip(sc, 0.8, 1.25, out=sc)
+
+    def _drift_cov(self, step: Pose2, pred: Prediction, heading_rad: float) -> FloatArray:
+        """The accumulated error of the wheels' learnt scale after `step` (taken at odom
+        heading `heading_rad`), as a covariance to add to the pose's: it grows only where the
+        wheels carried weight (they were fused)."""
+        if pred.odometry:
+            # The scale's error wanders like its average does (an AR(1) of coefficient ρ = 1 −
+            # the rate): over the motion m_k of each scan, Var(Σ e_k m_k) grows by σ² m (2a − m),
+            # a = Σ m_i ρ^(k−i) the motion still correlated with this scan's error. A constant
+            # error (ρ = 1) would grow with the distance, an independent one with its root.
+            moved = np.array([math.hypot(step.x_m, step.y_m), abs(step.theta_rad)])
+            run = self._scale_run
+            run *= 1.0 - ODOMETRY_SCALE_RATE
+            run += moved
+            grown = self._odometry_scale_var * moved * (2.0 * run - moved)
+            # A scale error lies along the motion (its direction in odom), not across it.
+            u = math.atan2(step.y_m, step.x_m) + heading_rad
+            c, s = math.cos(u), math.sin(u)
+            self._scale_drift[:2, :2] += grown[0] * np.array([[c * c, c * s], [c * s, s * s]])
+            self._scale_drift[2, 2] += grown[1]
+        return self._scale_drift
+
+    def _scaled(self, increment: Pose2 | None) -> Pose2 | None:
+        """A wheel increment at the scale the lidar measures the wheels at."""
+        if increment is None:
+            return None
+        sc = self._odometry_scale
+        return Pose2(increment.x_m * sc[0], increment.y_m * sc[1], increment.theta_rad * sc[2])
 
     def _odometry_cov(self, odometry: OdometryTrack, increment: Pose2) -> FloatArray:
         """The covariance of a wheel increment: the noise model's, at the noise learnt."""
         g = np.sqrt(self._odometry_noise[[0, 0, 1]])
         return np.asarray(odometry.covariance(increment) * np.outer(g, g))
 
-    def _learn_odometry_noise(self, lidar: Pose2, pred: Prediction, fit: Fit) -> None:
-        """Track how far the wheels' step and a confident lidar step (one that matched the
-        keyframe well) disagree, in units of the noise model: an average of the squared
-        normalised difference, per translation and rotation, each scan's share clipped (one
-        wrong minimum is not the wheels' noise) and never below the model (the lidar's own
-        error is in the difference too)."""
-        mo = self.params.motion
-        if pred.step_cov is None or fit.matched < self.params.keyframes.min_overlap * fit.queried:
+    def _lidar_alone(self, fit: Fit, pred: Prediction) -> tuple[FloatArray, FloatArray] | None:
+        """What the lidar alone says `rel` is, (x, y, θ), without the wheels' pull on the fused
+        answer, and its variances (the information's, at the measured noise, plus what it cannot
+        see); None where the information cannot be inverted."""
+        prm = self.params
+        cv = prm.covariance
+        assert pred.rel is not None
+        try:
+            h_inv = np.linalg.inv(fit.info_geometry)
+        except np.linalg.LinAlgError:
+            return None
+        e = _vec(fit.rel) - _vec(pred.rel)
+        e[2] = math.remainder(float(e[2]), math.tau)
+        # The lidar-alone optimum lies H⁻¹ P e beyond the fused one (see `_disagrees`).
+        x = _vec(fit.rel) + h_inv @ (pred.info @ e)
+        noise = max(fit.residual_m / prm.range_sigma_m, 1.0)
+        d_m, a_rad = math.hypot(fit.rel.x_m, fit.rel.y_m), abs(fit.rel.theta_rad)
+        s_m = cv.model_sigma_m + cv.model_sigma_per_m * d_m
+        s_rad = cv.model_sigma_rad + cv.model_sigma_per_rad * a_rad
+        var = np.diag(h_inv) * noise * noise + np.array([s_m * s_m, s_m * s_m, s_rad * s_rad])
+        if not (np.all(np.isfinite(x)) and np.all(np.isfinite(var)) and np.all(var >= 0.0)):
+            return None
+        return x, var
+
+    def _learn_odometry_noise(
+        self,
+        odometry: OdometryTrack | None,
+        pred: Prediction,
+        fit: Fit,
+        lidar: FloatArray,
+        var_l: FloatArray,
+        *,
+        fused: Pose2,
+    ) -> None:
+        """Track how far the wheels' increment since the keyframe and a confident lidar's (one
+        that matched the keyframe well) disagree, in units of the noise model: an average of
+        the squared difference less the lidar's own variance (of the lidar alone's answer,
+        `lidar`, not the fused one, which the wheels pulled), per translation and rotation,
+        each scan's share clipped (one wrong minimum is not the wheels' noise).
+
+        The difference's variance is the wheels' plus the lidar's: without taking the lidar's
+        out, wheels better than the lidar could never be learnt as such (encoders on a hard
+        floor, a scene of a few posts). A component the lidar sees no better than the model's
+        wheels tells nothing about them and is not learnt from.
+        """
+        prm = self.params
+        mo = prm.motion
+        if (
+            odometry is None
+            or pred.model_cov is None
+            or pred.rel is None
+            or fit.matched < prm.keyframes.min_overlap * fit.queried
+        ):
             return
-        wheels, var = pred.motion, np.diag(pred.step_cov)
-        e_t = ((lidar.x_m - wheels.x_m) ** 2 + (lidar.y_m - wheels.y_m) ** 2) / (2.0 * var[0])
-        e_r = math.remainder(lidar.theta_rad - wheels.theta_rad, math.tau) ** 2 / var[2]
-        sample = np.minimum([e_t, e_r], mo.odometry_noise_clip)
-        self._odometry_noise += mo.odometry_noise_rate * (sample - self._odometry_noise)
-        np.maximum(self._odometry_noise, 1.0, out=self._odometry_noise)
+        # (Scalars: two components, where numpy's per-call cost would be most of the time.)
+        rel, wheels = pred.rel, pred.motion
+        lx, ly, lt = lidar.tolist()
+        vx, vy, vt = var_l.tolist()
+        wt, wr = float(pred.model_cov[0, 0]), float(pred.model_cov[2, 2])
+        d_r = math.remainder(lt - rel.theta_rad, math.tau)
+        step_cov = odometry.covariance(wheels)
+        st, sr = float(step_cov[0, 0]), float(step_cov[2, 2])
+        # Per component (translation, rotation): the lidar's difference less its own variance,
+        # and its own variance, in units of the model's; where the lidar sees a component no
+        # better than the model's wheels (a weakly seen corridor axis) its variance swamps the
+        # difference, and the fused step's own departure from the wheels' (what the lidar
+        # pulled it to against their prior) says instead whether they disagree.
+        fused_r = math.remainder(fused.theta_rad - wheels.theta_rad, math.tau)
+        parts = (
+            (
+                ((lx - rel.x_m) ** 2 + (ly - rel.y_m) ** 2 - vx - vy) / (2.0 * wt),
+                (vx + vy) / (2.0 * wt),
+                ((fused.x_m - wheels.x_m) ** 2 + (fused.y_m - wheels.y_m) ** 2) / (2.0 * st),
+            ),
+            ((d_r * d_r - vt) / wr, vt / wr, fused_r * fused_r / sr),
+        )
+        noise, resolution = self._odometry_noise, self._odometry_resolution
+        rate = mo.odometry_noise_rate
+        for k, (diff, res, departure) in enumerate(parts):
+            sees = res < 1.0
+            sample = min(max(diff if sees else departure, 0.0), mo.odometry_noise_clip)
+            current = float(noise[k])
+            # A component the lidar does not see well cannot vouch for the wheels, but may
+            # still say they are worse (a weakly seen corridor axis, a reversed encoder).
+            if sees or sample > current:
+                # Trust is lost faster than it is gained: a disagreement that would put the
+                # wheels in doubt (`odometry_doubt`) is a slip or a reversed encoder, not
+                # noise, and wheels that agreed for a straight mile may be wrong from the next
+                # metre on.
+                doubt = sample > mo.odometry_doubt * max(current, 1.0)
+                current += (mo.odometry_distrust_rate if doubt else rate) * (sample - current)
+            if sees:
+                resolution[k] += rate * (res - float(resolution[k]))
+            # An average of a few dozen differences cannot tell a variance much below the
+            # lidar's own from zero: the wheels are never trusted beyond that share of it.
+            floor = max(mo.odometry_noise_floor, mo.odometry_confirm_share * float(resolution[k]))
+            noise[k] = max(current, floor)
 
     def _keyframe_stamp_ns(self) -> int:
         return self._keyframe.stamp_ns if self._keyframe is not None else self._stamp_ns or 0

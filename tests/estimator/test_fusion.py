@@ -73,13 +73,15 @@ def test_wheels_that_report_reversing_as_forward_do_not_carry_the_pose(speed_mps
     assert est._odometry_noise[0] > 5.0  # the wheels' translation is trusted less
 
 
-def test_wheels_that_agree_keep_the_noise_model() -> None:
-    """Wheels that agree with the lidar (exact here) keep their noise model as it is: the
-    learnt noise never drops below the model, and a single scan's disagreement (a slip of
-    15 cm) raises it for a while, then it decays back."""
+def test_wheels_that_agree_are_trusted_more_than_the_model() -> None:
+    """Wheels that agree with the lidar (exact here) are trusted more than the default model
+    says (learnt noise well below 1, the lidar's own variance taken out of the disagreement),
+    though never beyond what the lidar can confirm; a single scan's disagreement (a slip of
+    15 cm) raises it at once, and then it decays back."""
     steps = [Pose2()] + [Pose2(0.03, 0.0, 0.02)] * 25
     _, est = _drive(room(), steps, steps, fused=True)
-    assert est._odometry_noise.tolist() == [1.0, 1.0]
+    assert np.all(est._odometry_noise < 0.5)
+    assert np.all(est._odometry_noise >= est.params.motion.odometry_noise_floor)
     slipped = [*steps, Pose2(0.18, 0.0, 0.02), *[Pose2(0.03, 0.0, 0.02)] * 40]
     wheel_steps = [*steps, Pose2(0.03, 0.0, 0.02), *[Pose2(0.03, 0.0, 0.02)] * 40]
     errors, est = _drive(room(), slipped, wheel_steps, fused=True)

@@ -159,3 +159,30 @@ def test_the_track_answers_for_the_mounted_laser() -> None:
     motion = track.laser_motion_during(0, np.array([0.05, 0.1]))
     assert motion is not None
     assert motion[1] == pytest.approx([expected.x_m, expected.y_m, expected.theta_rad])
+
+
+def test_fused_beats_the_wheels_between_racks() -> None:
+    """The rack aisle (uprights only, a few points each): the lidar's rotation per keyframe
+    (about 0.09°) is worse than these wheels' on a straight, and fused rotation was worse
+    than the wheels alone (0.138° against 0.080°) while the learnt noise could not go below
+    the default model's. Learnt from the lidar alone's disagreement less its own variance, the
+    wheels are trusted as much as they deserve: fused beats the wheels on both axes."""
+    scenario = make_scenario("racks")
+    figures = {}
+    for mode in ("fused", "wheels"):
+        trans, rot, _ = window_errors(track_scenario(scenario, mode), 1.0)
+        figures[mode] = (trans.mean(), rot.mean())
+    print(figures)
+    assert figures["fused"][0] < figures["wheels"][0]
+    assert figures["fused"][1] < figures["wheels"][1]
+
+
+def test_fused_covariance_with_people_crossing_is_consistent() -> None:
+    """People crossing the staging area, the wheels fused: the share of poses whose true error
+    lies inside the published 95 % ellipse is that of a consistent covariance (it was 86 %:
+    the wheels' learnt scale, trusted scan after scan, drifts the same way every scan, which
+    a chain of keyframe covariances cannot say, and is now added as its own term)."""
+    run = track_scenario(make_scenario("people"), "fused")
+    inside = consistency(run)
+    print(f"inside the 95 % ellipse: {inside:.1%}")
+    assert 0.90 <= inside <= 0.99
