@@ -68,6 +68,8 @@ class MappingParams:
         pair_span, pair_m, pair_rad: a loop closure is used only if another one, joining
             keyframes within `pair_span` of both its ends, agrees with it round the cycle
             within these (see `consistent_closures`).
+        view: a loop closure's search compares its minima over the keyframes this many
+            along the chain either side of both ends (`closure.verify`'s `views`).
         passes: closure-search passes, each followed by a solve.
         solve_every: the first pass solves the graph so far every this many keyframes
             (when it found closures).
@@ -89,6 +91,7 @@ class MappingParams:
     pair_span: int = 10
     pair_m: float = 0.1
     pair_rad: float = math.radians(2.0)
+    view: tuple[int, ...] = (-12, -6, 6, 12)
     passes: int = 3
     solve_every: int = 50
     robust: Robust = "chi2"
@@ -222,6 +225,19 @@ def optimise_run(
             places.add(k, xy, bis, ang)
     seconds["places_index"] = time.perf_counter() - t0
     full_view = np.array([_full_view(k.features.xy) for k in kfs], dtype=bool)
+    lost_before = np.cumsum(np.asarray(rec.lost, dtype=np.int64)) if n else np.zeros(0)
+
+    @functools.cache
+    def view(k: int) -> list[tuple[Keyframe, FloatArray]]:
+        # Neighbours along the chain, where no lost edge lies between (the chain is accurate
+        # to centimetres over a few keyframes, not across a loss).
+        out = []
+        for j in (k + o for o in mp.view):
+            lo, hi = min(j, k), max(j, k)
+            if lo >= 0 and hi < n and lost_before[hi] == lost_before[lo]:
+                out.append((kfs[j], between(odo[k : k + 1], odo[j : j + 1])[0]))
+        return out
+
     poses = odo.copy()
     local = list(edges)  # the chain and the window: trusted to be the same place
     loops: list[Edge] = []
@@ -273,7 +289,7 @@ def optimise_run(
                     continue
                 tried.add((a, b))
                 counts[kind] += 1
-                v = check(kfs[b], kfs[a], x, loop=True)
+                v = check(kfs[b], kfs[a], x, loop=True, views=(view(b), view(a)))
                 # A neighbour on the estimate must be found near where the estimate puts it.
                 if v.accepted and (kind == "place" or _agrees(x, v.x, mp.near_m, mp.near_jump_rad)):
                     counts[f"{kind}_ok"] += 1

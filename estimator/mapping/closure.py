@@ -11,7 +11,11 @@ racks at a regular pitch): the minimum nearest the guess can be an alias of the 
 neighbouring closures from the same guess then agree on it. So a loop closure that does not
 explain the scan outright is searched for over a grid of starts around the guess; the best
 supported minimum wins, and a second minimum nearly as well supported that the first one's
-information cannot explain makes the place ambiguous (rejected). A corridor closure — walls
+information cannot explain makes the place ambiguous (rejected). One scan of a repeated
+structure ranks its minima too closely for that choice to be safe (it then hinges on the
+search's grid), so where the caller gives each end's neighbours along the chain the minima are
+compared over that wider view: a local submap at each end (measured on ACES: the result no
+longer moves with the grid's pitch, radius or finishers). A corridor closure — walls
 that fix the heading and the cross-axis but not where along the axis — is kept with the axis
 left free: it is what closes the heading of a long loop through corridors (measured: the ACES
 log, all corridors, has no other way to close its loops).
@@ -25,7 +29,7 @@ sequence and closure edges alike.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -33,7 +37,7 @@ import numpy as np
 from estimator.covariance import LEVER_SCALE, covariance_from_information, eigen
 from estimator.features import Features
 from estimator.keyframe import Keyframe
-from estimator.mapping.graph import CHI2_3DOF_999
+from estimator.mapping.graph import CHI2_3DOF_999, between, compose
 from estimator.matching import rotation_from_lines
 from estimator.params import CovarianceParams, MatchParams, RegistrationParams
 from estimator.registration import CornerTerms, Registration, register
@@ -67,6 +71,9 @@ PRIOR_SIGMA_M = 1.0
 PRIOR_SIGMA_RAD = math.radians(30.0)
 # A sequence edge is never less certain than the tracker's motion prediction over a keyframe.
 SEQUENCE_MAX_SIGMA_M = 0.1
+# A keyframe and its pose in another keyframe's frame (by the tracker's chain): the wider view
+# around one end of a loop closure.
+View = Sequence[tuple[Keyframe, FloatArray]]
 _NO_CORNERS = CornerTerms(np.zeros((0, 2)), np.zeros((0, 2)), np.zeros((0, 2, 2)))
 
 
@@ -111,14 +118,18 @@ def verify(
     vote: bool = True,
     max_sigma_m: float | None = None,
     loop: bool = False,
+    views: tuple[View, View] | None = None,
 ) -> Verified:
     """Register `query`'s points against `ref`'s index from `x0` (query in ref's frame).
 
     With `vote`, the walls' rotation vote around `x0` is a second start (an initial guess from
     a drifted pose graph may be a few degrees off, outside the solver's basin). A `loop`
     closure is searched for around `x0` when no start explains the scan outright, and may
-    leave a corridor's axis free (see the module doc). It takes the tracker's parameter groups
-    it uses (the registration, the rotation vote, the covariance) and its range noise.
+    leave a corridor's axis free (see the module doc). `views` (the query's and the
+    reference's neighbours along the chain, each in its own end's frame) widen the view by
+    which the search's minima are compared: a place that repeats within one scan's view rarely
+    repeats over a few metres of both drives. It takes the tracker's parameter groups it uses
+    (the registration, the rotation vote, the covariance) and its range noise.
     """
     pts = query_points(query.features, registration)
     prior_info = np.diag([PRIOR_SIGMA_M**-2, PRIOR_SIGMA_M**-2, PRIOR_SIGMA_RAD**-2])
@@ -153,7 +164,16 @@ def verify(
             break
     assert best is not None
     if loop and not _explains(best, registration):
-        best, rival = _search(run, best, registration, covariance, range_sigma_m)
+        score = None
+        if views is not None:
+            q_view = [(query, np.zeros(3)), *views[0]]
+            r_view = [(ref, np.zeros(3)), *views[1]]
+
+            def score(x: FloatArray) -> float:
+                pairs = _view_pairs(x, q_view, r_view)
+                return _view_support(x, pairs, registration, range_sigma_m)
+
+        best, rival = _search(run, best, registration, covariance, range_sigma_m, score)
         if rival is not None:
             v = judge(best, covariance, range_sigma_m, max_sigma_m, loop)
             return Verified(v.x, v.info, v.overlap, v.residual_m, v.min_ratio, False, True)
@@ -170,10 +190,11 @@ def _search(
     registration: RegistrationParams,
     covariance: CovarianceParams,
     range_sigma_m: float,
+    score: Callable[[FloatArray], float] | None = None,
 ) -> tuple[Registration, Registration | None]:
     """The best supported minimum on a grid of starts around `first`'s, and a rival: another
     minimum nearly as well supported that the best one's information cannot explain (or
-    None)."""
+    None). The minima are compared by `score` (default: their own support)."""
     k = int(SEARCH_RADIUS_M / SEARCH_STEP_M)
     offsets = np.arange(-k, k + 1) * SEARCH_STEP_M
     grid = np.array([(dx, dy) for dx in offsets for dy in offsets if math.hypot(dx, dy) > 0])
@@ -182,19 +203,67 @@ def _search(
     coarse = [run(first.x + np.array([dx, dy, 0.0]), wide) for dx, dy in grid.tolist()]
     coarse.sort(key=lambda r: r.support, reverse=True)
     found = [first] + [run(r.x, None) for r in coarse[:SEARCH_FINISH]]
-    found.sort(key=lambda r: r.support, reverse=True)
-    top = found[0]
+    support = [r.support if score is None else score(r.x) for r in found]
+    order = np.argsort(support, kind="stable")[::-1].tolist()
+    top = found[order[0]]
     info = edge_information(
         top.info_geometry, top.residual_m, covariance, range_sigma_m, free_ratio=True
     )
-    for other in found[1:]:
-        if other.support < AMBIGUITY * top.support:
+    for i in order[1:]:
+        other = found[i]
+        if support[i] < AMBIGUITY * support[order[0]]:
             break
         d = other.x - top.x
         d[2] = math.remainder(d[2], math.tau)
         if float(d @ info @ d) > CHI2_3DOF_999:
             return top, other
     return top, None
+
+
+def _view_pairs(
+    x: FloatArray, q_view: View, r_view: View
+) -> list[tuple[Keyframe, FloatArray, Keyframe, FloatArray]]:
+    """The pairs of the two views that look at the same stretch: each keyframe of one side
+    with the other side's keyframe nearest to it where the closure `x` puts them. Not every
+    pair: with a range-limited scanner a pair's overlap depends on how far apart the two
+    stand, and summed over all pairs that, not the place, would decide between minima."""
+    q_xy = compose(np.repeat(x[None], len(q_view), axis=0), np.array([r for _, r in q_view]))[:, :2]
+    r_xy = np.array([r for _, r in r_view])[:, :2]
+    d = np.hypot(*(q_xy[:, None, :] - r_xy[None, :, :]).transpose(2, 0, 1))
+    chosen = {(i, int(d[i].argmin())) for i in range(len(q_view))}
+    chosen |= {(int(d[:, j].argmin()), j) for j in range(len(r_view))}
+    return [(*q_view[i], *r_view[j]) for i, j in sorted(chosen)]
+
+
+def _view_support(
+    x: FloatArray,
+    pairs: list[tuple[Keyframe, FloatArray, Keyframe, FloatArray]],
+    registration: RegistrationParams,
+    range_sigma_m: float,
+) -> float:
+    """The support of the closure `x` (query in ref's frame) over the two ends' wider views:
+    each pair's query-side points against its reference-side index, at the pose the closure
+    and the chain put them, refined by the solver's narrow steps only: a minimum's error of a
+    few tenths of a degree moves a view metres away by centimetres, which the narrow gate
+    would count against it, and those steps cannot reach a repeat a bay along."""
+    prior_info = np.diag([PRIOR_SIGMA_M**-2, PRIOR_SIGMA_M**-2, PRIOR_SIGMA_RAD**-2])
+    last = range(registration.iterations // 2, registration.iterations)
+    total = 0.0
+    for q_kf, q_rel, r_kf, r_rel in pairs:
+        x_j = between(r_rel[None], compose(x[None], q_rel[None]))[0]
+        reg = register(
+            query_points(q_kf.features, registration),
+            r_kf.index,
+            x_j,
+            x_j,
+            prior_info,
+            _NO_CORNERS,
+            registration,
+            range_sigma_m,
+            last,
+        )
+        total += reg.support
+    return total
 
 
 def judge(

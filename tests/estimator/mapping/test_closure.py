@@ -1,6 +1,7 @@
 """Verifying loop closures on the simulator, against exact truth: a corridor closure is kept
 with its axis free, a guess outside the solver's basin is searched from, and a periodic aisle
-seen from a guess between two of its repeats is refused as ambiguous."""
+seen from a guess between two of its repeats is refused as ambiguous, unless the neighbours
+along the chain at both ends widen the view enough to tell the repeats apart."""
 
 from __future__ import annotations
 
@@ -99,3 +100,27 @@ def test_a_periodic_aisle_is_never_closed_on_a_repeat() -> None:
         if v.accepted:
             assert abs(v.x[0] - x_true[0]) < 0.05, offset_m
     assert ambiguous >= 1
+
+
+def test_a_wider_view_closes_a_periodic_aisle_on_the_true_place() -> None:
+    """The same aisle, where one scan cannot tell the true place from its repeat a bay along:
+    with each end's neighbours along the chain (6 m either way, where the aisle's ends come
+    into view) every guess up to half a bay off is closed on the true place."""
+    world = rack_aisle_world(16, 3.0)
+    a, b = (20.0, 0.0, 0.0), (21.0, 0.2, 0.2)
+    ka, kb = keyframe_at(world, *a), keyframe_at(world, *b)
+    x_true = truth(a, b)
+
+    def view(p: tuple[float, float, float]) -> list[tuple[Keyframe, np.ndarray]]:
+        near = [(p[0] + d_m, p[1], p[2]) for d_m in (-6.0, 6.0)]
+        return [(keyframe_at(world, *q), truth(p, q)) for q in near]
+
+    views = (view(b), view(a))
+    ambiguous_alone = 0
+    for offset_m in (-1.35, -0.9, 0.9, 1.35):
+        guess = x_true + np.array([offset_m, 0.0, 0.0])
+        ambiguous_alone += verify(kb, ka, guess, *GROUPS, loop=True).ambiguous
+        v = verify(kb, ka, guess, *GROUPS, loop=True, views=views)
+        assert v.accepted and not v.ambiguous, offset_m
+        assert abs(v.x[0] - x_true[0]) < 0.05, offset_m
+    assert ambiguous_alone >= 1  # the scan alone is ambiguous: the view decides
