@@ -13,12 +13,17 @@ import math
 
 # How fast the stream's own interval is learnt (an average over about ten events).
 INTERVAL_GAIN = 0.1
+# No two picks closer than this share of a period: just over half, so that of a stream at
+# twice `hz` every other event goes (never two neighbours after a late pick), while a stream at
+# `hz` whose stamps jitter by up to ±20 % still has every event taken.
+MIN_GAP = 0.55
 
 
 class Pacer:
     """At most `hz` picks a second: the k-th pick is the first event at or after the grid time
     `t0 + k / hz`, less half the stream's own interval (so that an event due on the grid but
-    stamped a little early is not put off to the next one).
+    stamped a little early is not put off to the next one), and never two picks within
+    `MIN_GAP` of a period.
 
     A gap longer than a period restarts the grid at the next pick; a time that goes back (a
     device reopened on another clock) starts afresh.
@@ -28,6 +33,7 @@ class Pacer:
         self.period_s = 1.0 / hz if hz > 0.0 else math.inf
         self._due_s: float | None = None  # the grid time of the next pick
         self._last_s: float | None = None
+        self._last_pick_s: float | None = None
         self._interval_s = 0.0
 
     def take(self, t_s: float) -> bool:
@@ -36,16 +42,22 @@ class Pacer:
             return False
         last, self._last_s = self._last_s, t_s
         if last is not None and t_s < last:
-            self._due_s, self._interval_s = None, 0.0
+            self._due_s, self._last_pick_s, self._interval_s = None, None, 0.0
         elif last is not None:
             # (a gap longer than a period says nothing of the jitter: it counts as one period)
             dt_s = min(t_s - last, self.period_s)
             gain = 1.0 if self._interval_s == 0.0 else INTERVAL_GAIN
             self._interval_s += gain * (dt_s - self._interval_s)
-        due = self._due_s
-        if due is not None and t_s < due - 0.5 * self._interval_s:
+        # An event this much before its grid time is taken for it (its stamp's jitter).
+        early_s = 0.5 * self._interval_s
+        due, last_pick = self._due_s, self._last_pick_s
+        if due is not None and (
+            t_s < due - early_s
+            or (last_pick is not None and t_s - last_pick < MIN_GAP * self.period_s)
+        ):
             return False
         if due is None or t_s - due > self.period_s:  # the first, or after a gap: a new grid
             due = t_s
         self._due_s = due + self.period_s
+        self._last_pick_s = t_s
         return True

@@ -28,6 +28,7 @@ __all__ = [
     "ROOT",
     "Collector",
     "DaemonProcess",
+    "FakeRig",
     "LiveDaemon",
     "client_session",
     "daemon_config",
@@ -68,6 +69,17 @@ class Collector:
 class LiveDaemon:
     """A running daemon, a client session on its endpoint and a collector of all its keys."""
 
+    daemon: DaemonProcess
+    endpoint: str
+    client: zenoh.Session
+    collector: Collector
+
+
+@dataclass
+class FakeRig:
+    """A live daemon on a fake lidar (what a module's `rig` fixture yields)."""
+
+    fake: SimDevice
     daemon: DaemonProcess
     endpoint: str
     client: zenoh.Session

@@ -11,15 +11,13 @@ import math
 import os
 import time
 from collections.abc import Iterator
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import pytest
-import zenoh
 from _support import (
-    Collector,
     DaemonProcess,
+    FakeRig,
     client_session,
     daemon_config,
     live_daemon,
@@ -32,20 +30,14 @@ from _support import (
 from support import free_port
 
 from daemon.service import SET_POSE_REPLY_S
-from drivers.fake import SimDevice, make_fake
+from drivers.fake import make_fake
 from estimator.types import Pose2
 from protocol import Corners, ErrorReply, Pose, SetPoseReply, Status, robot_keys
 
 KEYS = robot_keys("r1")
 
 
-@dataclass
-class Rig:
-    fake: SimDevice
-    daemon: DaemonProcess
-    endpoint: str
-    client: zenoh.Session
-    collector: Collector
+Rig = FakeRig
 
 
 @pytest.fixture(scope="module")

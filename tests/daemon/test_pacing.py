@@ -7,7 +7,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from daemon.pacing import Pacer
+from daemon.pacing import MIN_GAP, Pacer
 
 
 def stamps(
@@ -56,8 +56,7 @@ def test_after_a_gap_and_after_the_clock_goes_back_it_starts_again() -> None:
 )
 def test_never_more_than_hz(rate_hz: float, hz: float, jitter: float, seed: int) -> None:
     """Over any stream, in any window of ten periods, at most ten picks and a jitter's one
-    more; a pick within half a period of the last is the very next event (jitter, at hz
-    near the stream's rate)."""
+    more, and never two picks within `MIN_GAP` of a period."""
     times = np.array(stamps(300, rate_hz, jitter / rate_hz, seed=seed))
     k = np.array(picked(hz, list(times)))
     t = times[k]
@@ -65,5 +64,15 @@ def test_never_more_than_hz(rate_hz: float, hz: float, jitter: float, seed: int)
     window_s = 10.0 / hz
     for start in t:
         assert np.count_nonzero((t >= start) & (t < start + window_s)) <= 11
-    close = np.diff(t) < 0.5 / hz
-    assert np.all(np.diff(k)[close] == 1)
+    assert np.all(np.diff(t) >= MIN_GAP / hz - 1e-9)
+
+
+def test_a_stream_with_drops_never_gets_two_picks_in_half_a_period() -> None:
+    """The worker sees only the scans its slot kept: a stream with holes (here every scan of
+    a 10 Hz lidar, a third of them missing at random) at 5 Hz still picks no two closer
+    than half a period, and about 5 a second."""
+    rng = np.random.default_rng(4)
+    times = [t for t in stamps(600, 10.0, 0.002) if rng.random() > 0.33]
+    t = np.array([times[k] for k in picked(5.0, times)])
+    assert np.diff(t).min() >= 0.1 - 1e-9
+    assert 4.0 <= len(t) / (times[-1] - times[0]) <= 5.0 + 1e-9

@@ -10,16 +10,15 @@ import subprocess
 import sys
 import time
 from collections.abc import Iterator
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import pytest
-import zenoh
 from _support import (
     ROOT,
     Collector,
     DaemonProcess,
+    FakeRig,
     client_session,
     daemon_config,
     live_daemon,
@@ -38,13 +37,7 @@ KEYS = robot_keys(ROBOT)
 SCAN_HZ = 5.0  # of a 10 Hz lidar: every other scan
 
 
-@dataclass
-class Rig:
-    fake: SimDevice
-    daemon: DaemonProcess
-    endpoint: str
-    client: zenoh.Session
-    collector: Collector
+Rig = FakeRig
 
 
 @pytest.fixture(scope="module")
