@@ -126,15 +126,15 @@ def run(args: argparse.Namespace) -> int:
     mcap = _open_mcap(args) if args.mcap is not None else None
     if mcap is False:
         return EX_CONFIG
-    skipped: list[LogError] = []
     try:
-        run_ = _replay(args, estimator, recorder, mcap, skipped)
+        run_ = _replay(args, estimator, recorder, mcap)
     except (OSError, LogError) as exc:
         print(f"lidarloc eval: {exc}", file=sys.stderr)
         return 1
     finally:
         if mcap:
             mcap.__exit__(None, None, None)
+    skipped = run_.skipped
     if not run_.stamps:
         what = skipped_summary(skipped) if skipped else "no FLASER or ROBOTLASER1 line"
         print(f"lidarloc eval: {args.log}: {what}", file=sys.stderr)
@@ -236,6 +236,7 @@ class _Replayed:
 
     stamps: list[float] = dataclasses.field(default_factory=list)
     log_stamps: list[float] = dataclasses.field(default_factory=list)  # every scan read
+    skipped: list[Any] = dataclasses.field(default_factory=list)  # lines that could not be read
     poses: list[tuple[float, float, float]] = dataclasses.field(default_factory=list)
     odom_laser: list[tuple[float, float, float]] = dataclasses.field(default_factory=list)
     times_s: list[float] = dataclasses.field(default_factory=list)
@@ -244,12 +245,10 @@ class _Replayed:
     rejected: int = 0
 
 
-def _replay(
-    args: argparse.Namespace, estimator: Any, recorder: Any, mcap: Any, skipped: list[Any]
-) -> _Replayed:
+def _replay(args: argparse.Namespace, estimator: Any, recorder: Any, mcap: Any) -> _Replayed:
     """Run the log's scans through `estimator` (with its odometry if `--odometry`), feeding the
-    SLAM `recorder` and the `mcap` recording when given; malformed lines are skipped into
-    `skipped`; raises what reading the log raises."""
+    SLAM `recorder` and the `mcap` recording when given; malformed lines are skipped (and
+    listed in `skipped`); raises what reading the log raises."""
     from daemon.progress import log_scan_count, progress
     from daemon.replay import LogReplay
 
@@ -261,8 +260,7 @@ def _replay(
         enabled=not (args.quiet or args.json),
     )
     log = LogReplay.from_args(args)
-    log.skipped = skipped
-    out.log_stamps = log.log_stamps
+    out.log_stamps, out.skipped = log.log_stamps, log.skipped
     try:
         for item in log:
             # Estimator's own time per scan, all of it (update and the work it leaves for

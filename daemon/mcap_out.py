@@ -435,16 +435,17 @@ def equal_spacing(
     cells = min(round((end - start) / grid), MAX_GRID_FACTOR * n) + 1
     if cells < 2:
         return EqualBeams(start, end, ranges, inten, 0.0)
-    grid = (end - start) / (cells - 1) if end != start else grid
+    grid = (end - start) / (cells - 1)  # (cells ≥ 2: the sweep spans a cell at least)
     k = np.rint((angles - start) / grid).astype(np.int64)
     inside = (k >= 0) & (k < cells)
     out = np.full(cells, math.inf)
-    out_inten = None if inten is None else np.zeros(cells)
     # Write the farthest first, so that the nearest range in a cell is the one that stays.
     order = np.argsort(-ranges[inside], kind="stable")
     cell = k[inside][order]
     out[cell] = ranges[inside][order]
-    if out_inten is not None and inten is not None:
+    out_inten = None
+    if inten is not None:
+        out_inten = np.zeros(cells)
         out_inten[cell] = inten[inside][order]
     error = (
         float(np.abs((angles[inside] - start) / grid - k[inside]).max()) if inside.any() else 0.0

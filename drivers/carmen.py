@@ -41,6 +41,10 @@ class LogError(ValueError):
     """A log or relations file that cannot be read."""
 
 
+class LogCut(LogError):
+    """A compressed log that ends mid-stream: what came before it was read."""
+
+
 @dataclass(frozen=True, slots=True, eq=False)
 class LogScan:
     """One laser reading of a log.
@@ -156,16 +160,16 @@ def iter_log(
         except EOFError as exc:
             if skipped is None:
                 raise
-            skipped.append(LogError(f"{path}: ends mid-stream after line {lineno} ({exc})"))
+            skipped.append(LogCut(f"{path}: ends mid-stream after line {lineno} ({exc})"))
 
 
 def skipped_summary(skipped: Sequence[Exception]) -> str:
-    """One line on what `iter_log` skipped: how many, and the first (its file and line)."""
-    lines = sum(1 for e in skipped if "ends mid-stream" not in str(e))
-    parts = [f"{lines} malformed line{'s' * (lines != 1)} skipped"] if lines else []
-    parts += [str(e) for e in skipped if "ends mid-stream" in str(e)]
-    first = next((e for e in skipped if "ends mid-stream" not in str(e)), None)
-    return "; ".join(parts) + (f" (first: {first})" if first is not None else "")
+    """One line on what `iter_log` skipped: how many lines, the first (its file and line), and
+    where a cut log ended."""
+    bad = [e for e in skipped if not isinstance(e, LogCut)]
+    parts = [f"{len(bad)} malformed line{'s' * (len(bad) != 1)} skipped"] if bad else []
+    parts += [str(e) for e in skipped if isinstance(e, LogCut)]
+    return "; ".join(parts) + (f" (first: {bad[0]})" if bad else "")
 
 
 def beam_offsets_s(

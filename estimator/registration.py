@@ -23,6 +23,7 @@ from estimator import kernels
 from estimator.line_index import LineIndex
 from estimator.params import RegistrationParams
 from estimator.scan import FloatArray
+from estimator.types import Pose2
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -45,6 +46,17 @@ class Registration:
     matched: int
     support: float
     queried: int
+
+    @property
+    def pose(self) -> Pose2:
+        """`x` as a pose."""
+        return Pose2(float(self.x[0]), float(self.x[1]), float(self.x[2]))
+
+
+def thinned(xy: FloatArray, params: RegistrationParams) -> FloatArray:
+    """The query side of a registration: a dense scan's points thinned evenly to about
+    `params.max_query_points` (the reference side keeps every point)."""
+    return xy[:: -(-xy.shape[0] // params.max_query_points)] if xy.shape[0] else xy
 
 
 # A Gauss-Newton step this small (1 mm, 0.006°) has converged: well under the sensor noise.

@@ -34,8 +34,8 @@ from estimator.keyframe import Keyframe, needs_new_keyframe
 from estimator.matching import consistent_pairs, match_corners, rotation_from_lines
 from estimator.motion import ConstantVelocity
 from estimator.odometry import OdometryTrack
-from estimator.params import RobustParams
-from estimator.registration import CornerTerms, register
+from estimator.params import CovarianceParams, RobustParams
+from estimator.registration import CornerTerms, Registration, register, thinned
 from estimator.scan import MAX_PLAUSIBLE_RANGE_M, FloatArray, Scan
 from estimator.solve import weighted_kabsch
 from estimator.types import Corner, Pose2, PoseEstimate
@@ -91,28 +91,6 @@ class Prediction:
 
 
 @dataclass(frozen=True, slots=True, eq=False)
-class Fit:
-    """One registration against the keyframe, in the estimator's terms.
-
-    Attributes:
-        rel: the current laser frame in the keyframe's.
-        info_geometry: (3, 3) information from points and corners only (no prediction).
-        residual_m: Cauchy-weighted RMS point-to-line residual at the solution.
-        matched: points associated at the last iteration.
-        support: Σ of the points' Cauchy weights at the last iteration (a soft inlier count):
-            the score by which fits from different starts are compared.
-        queried: the number of query points.
-    """
-
-    rel: Pose2
-    info_geometry: FloatArray
-    residual_m: float
-    matched: int
-    support: float
-    queried: int
-
-
-@dataclass(frozen=True, slots=True, eq=False)
 class Solution:
     """What the scan says its pose in the keyframe's frame is, as it will be taken.
 
@@ -126,7 +104,7 @@ class Solution:
         rejected: the lidar was not believed for this scan: the prediction carries the pose.
     """
 
-    fit: Fit
+    fit: Registration
     eig: tuple[FloatArray, FloatArray]
     rel: Pose2
     cov: FloatArray
@@ -439,7 +417,7 @@ class RobustEstimator:
         starts: list[Pose2],
         pred: Prediction,
         pairs: CornerPairs,
-    ) -> Fit:
+    ) -> Registration:
         """Point-to-line registration of the points `xy` from the likeliest start; where it
         does not explain the scan well, every other start runs the first (wide-gate)
         iterations and the best-supported one continues to the end of the schedule: a wrong
@@ -452,7 +430,7 @@ class RobustEstimator:
             return fit
         # The likeliest start did not explain the scan well: try the others too.
         wide = range(rp.multistart_iterations)
-        best = max((run(x, wide) for x in starts[1:]), key=lambda f: f.support).rel
+        best = max((run(x, wide) for x in starts[1:]), key=lambda f: f.support).pose
         other = run(best, full)
         return other if other.support > fit.support else fit
 
@@ -464,7 +442,7 @@ class RobustEstimator:
         pred: Prediction,
         pairs: CornerPairs,
         iterations: int,
-    ) -> Fit:
+    ) -> Registration:
         """The registration from one start already near the answer: only the last, narrowest
         `iterations` of the schedule run (the wide ones would only re-open what is settled)."""
         n = self.params.registration.iterations
@@ -475,11 +453,11 @@ class RobustEstimator:
         raw: FloatArray,
         tau: FloatArray | None,
         velocity: Velocity,
-        fit: Fit,
+        fit: Registration,
         kf: Keyframe,
         pred: Prediction,
         pairs: CornerPairs,
-    ) -> tuple[Fit, Velocity] | None:
+    ) -> tuple[Registration, Velocity] | None:
         """The registration after deskewing again with the velocity this scan itself implies,
         and that velocity; None where that would not move a point by the range noise.
 
@@ -493,11 +471,11 @@ class RobustEstimator:
             return None
         assert self._stamp_ns is not None  # this scan's, set by `_update`
         implied = self._motion.implied_velocity(
-            self._pose.between(kf.pose.compose(fit.rel)), self._stamp_ns
+            self._pose.between(kf.pose.compose(fit.pose)), self._stamp_ns
         )
         if not _bend_m(velocity, implied, float(np.abs(tau).max())) > prm.range_sigma_m:
             return None
-        return self._refine(deskew(raw, tau, implied), kf, fit.rel, pred, pairs, 2), implied
+        return self._refine(deskew(raw, tau, implied), kf, fit.pose, pred, pairs, 2), implied
 
     def _reanchor(
         self, scan: Scan, pred: Prediction, feats: Features, kf: Keyframe
@@ -509,7 +487,7 @@ class RobustEstimator:
         return self._coast(scan, pred, keyframe_made=True)
 
     def _constrained(
-        self, fit: Fit, eig: tuple[FloatArray, FloatArray], pred: Prediction
+        self, fit: Registration, eig: tuple[FloatArray, FloatArray], pred: Prediction
     ) -> Solution:
         """The registered pose with what the scan cannot see taken from the prediction alone,
         its covariance, and whether any direction was unseen.
@@ -526,7 +504,7 @@ class RobustEstimator:
         noise = max(fit.residual_m / prm.range_sigma_m, 1.0)
         lam, vec = eig
         # The solve's step off the prediction, lever-scaled.
-        d = _to_scaled(_vec(fit.rel) - x_pred)
+        d = _to_scaled(fit.x - x_pred)
         d[2] = math.remainder(float(d[2]), math.tau)
         degenerate = False
         weak, ratio = weak_directions(lam, vec, cv.weak_ratio)
@@ -544,7 +522,7 @@ class RobustEstimator:
                 sigma = np.sqrt(np.einsum("ik,ij,jk->k", weak, cov_u, weak))
                 limit = limit + mo.odometry_weak_sigmas * sigma
             weak = weak[:, (ratio <= cv.unseen_ratio) | (np.abs(weak.T @ d) > limit)]
-        rel = fit.rel
+        rel = fit.pose
         if weak.shape[1]:
             # x = x_pred + (I − W Wᵀ)(x − x_pred) in the lever-scaled coordinates.
             rel = _pose(x_pred + _from_scaled(d - weak @ (weak.T @ d)))
@@ -571,15 +549,8 @@ class RobustEstimator:
                 sigma_v, sigma_w = 0.5 * mo.max_speed_mps * t_s, 0.5 * mo.max_yaw_rate_rps * t_s
                 grown = pred.cov + np.diag([sigma_v**2, sigma_v**2, sigma_w**2])
                 cov = seen @ cov @ seen.T + unseen @ grown @ unseen.T
-        # What the information cannot know: errors shared by all the points (a deskew off by the
-        # velocity's error, a line fitted to a bent wall), in proportion to the motion.
-        d_m, a_rad = math.hypot(rel.x_m, rel.y_m), abs(rel.theta_rad)
-        s_m = cv.model_sigma_m + cv.model_sigma_per_m * d_m
-        s_rad = cv.model_sigma_rad + cv.model_sigma_per_rad * a_rad
         cov = 0.5 * (cov + cov.T)
-        cov[0, 0] += s_m * s_m
-        cov[1, 1] += s_m * s_m
-        cov[2, 2] += s_rad * s_rad
+        cov[np.diag_indices(3)] += _model_variance(rel, cv)
         return Solution(fit, eig, rel, cov, degenerate)
 
     def _vetted(
@@ -739,7 +710,7 @@ class RobustEstimator:
 
     def _solver(
         self, xy: FloatArray, kf: Keyframe, pred: Prediction, pairs: CornerPairs
-    ) -> Callable[[Pose2, range], Fit]:
+    ) -> Callable[[Pose2, range], Registration]:
         """The registration of `xy` against `kf`, as a function of the start and the steps of
         the gate schedule: the one place where poses become the Gauss-Newton state (an array,
         which the kernels iterate on) and back, both ways exactly."""
@@ -747,12 +718,11 @@ class RobustEstimator:
         rp = prm.registration
         assert pred.rel is not None
         x_pred, prior = _vec(pred.rel), pred.info
-        # Dense scans are thinned on the query side (the reference keeps every point).
-        query = xy[:: -(-xy.shape[0] // rp.max_query_points)]
+        query = thinned(xy, rp)
         corners = CornerTerms(pairs.src, pairs.dst, pairs.info)
 
-        def run(start: Pose2, iterations: range) -> Fit:
-            reg = register(
+        def run(start: Pose2, iterations: range) -> Registration:
+            return register(
                 query,
                 kf.index,
                 _vec(start),
@@ -762,14 +732,6 @@ class RobustEstimator:
                 rp,
                 prm.range_sigma_m,
                 iterations,
-            )
-            return Fit(
-                _pose(reg.x),
-                reg.info_geometry,
-                reg.residual_m,
-                reg.matched,
-                reg.support,
-                reg.queried,
             )
 
         return run
@@ -782,7 +744,7 @@ class RobustEstimator:
 
     def _disagrees(
         self,
-        fit: Fit,
+        fit: Registration,
         eig: tuple[FloatArray, FloatArray],
         rel: Pose2,
         pred: Prediction,
@@ -818,10 +780,10 @@ class RobustEstimator:
         self,
         xy: FloatArray,
         kf: Keyframe,
-        fit: Fit,
+        fit: Registration,
         pred: Prediction,
         pairs: CornerPairs,
-    ) -> Fit | None:
+    ) -> Registration | None:
         """The registration to keep where the lidar's answer and the wheels' disagree, or None
         to let the odometry carry the pose.
 
@@ -838,7 +800,7 @@ class RobustEstimator:
         if (
             alt.matched >= prm.min_points
             and alt.support >= prm.motion.alternative_support * fit.support
-            and not self._disagrees(alt, eigen(alt.info_geometry), alt.rel, pred)
+            and not self._disagrees(alt, eigen(alt.info_geometry), alt.pose, pred)
         ):
             return alt
         if fit.matched >= prm.keyframes.min_overlap * fit.queried:
@@ -846,7 +808,7 @@ class RobustEstimator:
             alone = dataclasses.replace(
                 pred, info=self._prior_info, cov=self._prior_cov, odometry=False
             )
-            return self._refine(xy, kf, fit.rel, alone, pairs, 2)
+            return self._refine(xy, kf, fit.pose, alone, pairs, 2)
         return None
 
     def _implausible(self, rel: Pose2, kf: Keyframe, stamp_ns: int) -> bool:
@@ -915,26 +877,24 @@ class RobustEstimator:
         g = np.sqrt(self._odometry_noise[[0, 0, 1]])
         return np.asarray(odometry.covariance(increment) * np.outer(g, g))
 
-    def _lidar_alone(self, fit: Fit, pred: Prediction) -> tuple[FloatArray, FloatArray] | None:
+    def _lidar_alone(
+        self, fit: Registration, pred: Prediction
+    ) -> tuple[FloatArray, FloatArray] | None:
         """What the lidar alone says `rel` is, (x, y, θ), without the wheels' pull on the fused
         answer, and its variances (the information's, at the measured noise, plus what it cannot
         see); None where the information cannot be inverted."""
         prm = self.params
-        cv = prm.covariance
         assert pred.rel is not None
         try:
             h_inv = np.linalg.inv(fit.info_geometry)
         except np.linalg.LinAlgError:
             return None
-        e = _vec(fit.rel) - _vec(pred.rel)
+        e = fit.x - _vec(pred.rel)
         e[2] = math.remainder(float(e[2]), math.tau)
         # The lidar-alone optimum lies H⁻¹ P e beyond the fused one (see `_disagrees`).
-        x = _vec(fit.rel) + h_inv @ (pred.info @ e)
+        x = fit.x + h_inv @ (pred.info @ e)
         noise = max(fit.residual_m / prm.range_sigma_m, 1.0)
-        d_m, a_rad = math.hypot(fit.rel.x_m, fit.rel.y_m), abs(fit.rel.theta_rad)
-        s_m = cv.model_sigma_m + cv.model_sigma_per_m * d_m
-        s_rad = cv.model_sigma_rad + cv.model_sigma_per_rad * a_rad
-        var = np.diag(h_inv) * noise * noise + np.array([s_m * s_m, s_m * s_m, s_rad * s_rad])
+        var = np.diag(h_inv) * noise * noise + _model_variance(fit.pose, prm.covariance)
         if not (np.all(np.isfinite(x)) and np.all(np.isfinite(var)) and np.all(var >= 0.0)):
             return None
         return x, var
@@ -943,7 +903,7 @@ class RobustEstimator:
         self,
         odometry: OdometryTrack | None,
         pred: Prediction,
-        fit: Fit,
+        fit: Registration,
         lidar: FloatArray,
         var_l: FloatArray,
         *,
@@ -1037,7 +997,17 @@ class RobustEstimator:
         self._rel_cov = np.zeros((3, 3))
 
 
-def _lost(fit: Fit, min_points: int) -> bool:
+def _model_variance(rel: Pose2, cv: CovarianceParams) -> FloatArray:
+    """The variances (x, y, θ) no information knows: errors shared by all the points (a deskew
+    off by the velocity's error, a line fitted to a bent wall), in proportion to the motion
+    `rel` since the keyframe."""
+    d_m, a_rad = math.hypot(rel.x_m, rel.y_m), abs(rel.theta_rad)
+    s_m = cv.model_sigma_m + cv.model_sigma_per_m * d_m
+    s_rad = cv.model_sigma_rad + cv.model_sigma_per_rad * a_rad
+    return np.array([s_m * s_m, s_m * s_m, s_rad * s_rad])
+
+
+def _lost(fit: Registration, min_points: int) -> bool:
     """Whether the registration failed: too few points matched, or its information is not a
     number (a solve that diverged), so that nothing it says can be believed."""
     return fit.matched < min_points or not np.all(np.isfinite(fit.info_geometry))

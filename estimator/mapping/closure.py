@@ -28,6 +28,7 @@ sequence and closure edges alike.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -35,12 +36,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from estimator.covariance import LEVER_SCALE, covariance_from_information, eigen
-from estimator.features import Features
 from estimator.keyframe import Keyframe
 from estimator.mapping.graph import CHI2_3DOF_999, between, compose
 from estimator.matching import rotation_from_lines
 from estimator.params import CovarianceParams, MatchParams, RegistrationParams
-from estimator.registration import CornerTerms, Registration, register
+from estimator.registration import CornerTerms, Registration, register, thinned
 from estimator.scan import FloatArray
 
 # A verified closure matches at least this share of the query's points (two 180° scans of one
@@ -75,6 +75,7 @@ SEQUENCE_MAX_SIGMA_M = 0.1
 # around one end of a loop closure.
 View = Sequence[tuple[Keyframe, FloatArray]]
 _NO_CORNERS = CornerTerms(np.zeros((0, 2)), np.zeros((0, 2)), np.zeros((0, 2, 2)))
+_PRIOR_INFO = np.diag([PRIOR_SIGMA_M**-2, PRIOR_SIGMA_M**-2, PRIOR_SIGMA_RAD**-2])
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -100,10 +101,27 @@ class Verified:
     ambiguous: bool = False
 
 
-def query_points(features: Features, registration: RegistrationParams) -> FloatArray:
-    """The query side of a registration, thinned as the tracker thins it."""
-    xy = features.xy
-    return xy[:: -(-xy.shape[0] // registration.max_query_points)] if xy.shape[0] else xy
+def _register(
+    pts: FloatArray,
+    ref: Keyframe,
+    x_start: FloatArray,
+    registration: RegistrationParams,
+    range_sigma_m: float,
+    steps: range | None = None,
+) -> Registration:
+    """`pts` (query frame) registered against `ref`'s index from `x_start`, held only by the
+    weak prior around it (the geometry decides)."""
+    return register(
+        pts,
+        ref.index,
+        x_start,
+        x_start,
+        _PRIOR_INFO,
+        _NO_CORNERS,
+        registration,
+        range_sigma_m,
+        steps,
+    )
 
 
 def verify(
@@ -131,21 +149,10 @@ def verify(
     repeats over a few metres of both drives. It takes the tracker's parameter groups it uses
     (the registration, the rotation vote, the covariance) and its range noise.
     """
-    pts = query_points(query.features, registration)
-    prior_info = np.diag([PRIOR_SIGMA_M**-2, PRIOR_SIGMA_M**-2, PRIOR_SIGMA_RAD**-2])
+    pts = thinned(query.features.xy, registration)
 
     def run(x_start: FloatArray, steps: range | None = None) -> Registration:
-        return register(
-            pts,
-            ref.index,
-            x_start,
-            x_start,
-            prior_info,
-            _NO_CORNERS,
-            registration,
-            range_sigma_m,
-            steps,
-        )
+        return _register(pts, ref, x_start, registration, range_sigma_m, steps)
 
     starts = [np.asarray(x0, dtype=float)]
     if vote:
@@ -175,8 +182,8 @@ def verify(
 
         best, rival = _search(run, best, registration, covariance, range_sigma_m, score)
         if rival is not None:
-            v = judge(best, covariance, range_sigma_m, max_sigma_m, loop)
-            return Verified(v.x, v.info, v.overlap, v.residual_m, v.min_ratio, False, True)
+            verdict = judge(best, covariance, range_sigma_m, max_sigma_m, loop)
+            return dataclasses.replace(verdict, accepted=False, ambiguous=True)
     return judge(best, covariance, range_sigma_m, max_sigma_m, loop)
 
 
@@ -246,23 +253,12 @@ def _view_support(
     and the chain put them, refined by the solver's narrow steps only: a minimum's error of a
     few tenths of a degree moves a view metres away by centimetres, which the narrow gate
     would count against it, and those steps cannot reach a repeat a bay along."""
-    prior_info = np.diag([PRIOR_SIGMA_M**-2, PRIOR_SIGMA_M**-2, PRIOR_SIGMA_RAD**-2])
     last = range(registration.iterations // 2, registration.iterations)
     total = 0.0
     for q_kf, q_rel, r_kf, r_rel in pairs:
         x_j = between(r_rel[None], compose(x[None], q_rel[None]))[0]
-        reg = register(
-            query_points(q_kf.features, registration),
-            r_kf.index,
-            x_j,
-            x_j,
-            prior_info,
-            _NO_CORNERS,
-            registration,
-            range_sigma_m,
-            last,
-        )
-        total += reg.support
+        pts = thinned(q_kf.features.xy, registration)
+        total += _register(pts, r_kf, x_j, registration, range_sigma_m, last).support
     return total
 
 
