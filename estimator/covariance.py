@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
+from estimator import kernels
 from estimator.scan import FloatArray
 
 # Rotation is compared with translation at this lever arm (a metre of wall per radian).
@@ -12,13 +15,15 @@ LEVER_M = 1.0
 
 # (x, y, θ) → the lever-scaled coordinates (x, y, θ·LEVER_M) in which directions are compared.
 LEVER_SCALE = np.array([1.0, 1.0, LEVER_M])
+# An information of (x, y, θ) in those coordinates is it divided by this, element-wise, and a
+# covariance of them divided by it is one of (x, y, θ) again.
+_LEVER_OUTER = np.outer(LEVER_SCALE, LEVER_SCALE)
 
 
 def eigen(info: FloatArray) -> tuple[FloatArray, FloatArray]:
     """Eigenvalues (ascending) and eigenvectors (columns) of a 3×3 information matrix of
     (x, y, θ), in the lever-scaled coordinates: one decomposition serves every question below."""
-    info_s = info / LEVER_SCALE[:, None] / LEVER_SCALE[None, :]
-    lam, vec = np.linalg.eigh(0.5 * (info_s + info_s.T))
+    lam, vec = kernels.active().eigh3(info / _LEVER_OUTER)
     return lam, vec
 
 
@@ -55,7 +60,7 @@ def covariance_from_eigen(
     weak = lam <= max(float(lam[-1]), 1e-12) * degenerate_ratio
     var = np.where(weak, degenerate_sigma_m**2, noise_scale**2 / np.maximum(lam, 1e-300))
     cov_s = (vec * var[None, :]) @ vec.T
-    cov = cov_s / LEVER_SCALE[:, None] / LEVER_SCALE[None, :]
+    cov = cov_s / _LEVER_OUTER
     return 0.5 * (cov + cov.T), bool(weak.any())
 
 
@@ -72,6 +77,6 @@ def weak_directions(
 
 def rotate_covariance(cov: FloatArray, theta_rad: float) -> FloatArray:
     """The covariance of (x, y, θ) expressed in axes rotated by `theta_rad`."""
-    c, s = np.cos(theta_rad), np.sin(theta_rad)
+    c, s = math.cos(theta_rad), math.sin(theta_rad)
     rot = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
     return np.asarray(rot @ cov @ rot.T)

@@ -192,7 +192,10 @@ class RobustEstimator:
         """
         started = time.perf_counter()
         estimate = self._update(scan, odometry)
-        return dataclasses.replace(estimate, compute_s=time.perf_counter() - started)
+        # Set in place: the estimate is new and nobody holds it yet (a copy of its 14 fields
+        # would cost more than some of the steps it times).
+        object.__setattr__(estimate, "compute_s", time.perf_counter() - started)
+        return estimate
 
     def _update(self, scan: Scan, odometry: OdometryTrack | None) -> PoseEstimate:
         """`update`, the steps in order, untimed."""
@@ -298,12 +301,10 @@ class RobustEstimator:
     def _points(self, scan: Scan) -> tuple[FloatArray, FloatArray, FloatArray | None, float]:
         """Valid, finite, in-range points (laser frame, each in its own beam's sensor frame),
         their angles, their beam times when the scan has them, and the beam spacing."""
-        # Writable as well as contiguous: a driver's read-only buffer would be another type to
-        # a compiled kernel, compiled anew at the first scan.
         ok, xy, a, spacing = kernels.active().valid_points(
-            np.require(scan.ranges_m, np.float64, ("C", "W")),
-            np.require(scan.angles_rad, np.float64, ("C", "W")),
-            np.require(scan.valid, np.bool_, ("C", "W")),
+            _kernel_array(scan.ranges_m, np.float64),
+            _kernel_array(scan.angles_rad, np.float64),
+            _kernel_array(scan.valid, np.bool_),
             float(min(scan.max_range_m, MAX_PLAUSIBLE_RANGE_M)),
         )
         tau = None
@@ -550,7 +551,7 @@ class RobustEstimator:
                 grown = pred.cov + np.diag([sigma_v**2, sigma_v**2, sigma_w**2])
                 cov = seen @ cov @ seen.T + unseen @ grown @ unseen.T
         cov = 0.5 * (cov + cov.T)
-        cov[np.diag_indices(3)] += _model_variance(rel, cv)
+        cov.flat[::4] += _model_variance(rel, cv)  # the diagonal
         return Solution(fit, eig, rel, cov, degenerate)
 
     def _vetted(
@@ -634,7 +635,7 @@ class RobustEstimator:
     ) -> PoseEstimate:
         """Take `pose` as this scan's: move the motion model on and report (`matched`: the
         indices of the corners matched with the keyframe's)."""
-        if not (pose.is_finite() and np.all(np.isfinite(cov))):
+        if not (pose.is_finite() and np.isfinite(cov).all()):
             return self._coast(scan, pred)
         step = self._pose.between(pose)
         self._motion.update(step, scan.stamp_ns)
@@ -659,14 +660,14 @@ class RobustEstimator:
             velocity=velocity,
             covariance=published,
             corners_seen=len(c),
-            corners_matched=int(flags.sum()),
+            corners_matched=int(np.count_nonzero(flags)),
             residual_m=residual_m if math.isfinite(residual_m) else 0.0,
             degenerate=degenerate,
             updated=True,
             corners=corners,
             odometry_fused=pred.odometry,
             lidar_rejected=rejected,
-            lines=np.hstack([feats.lines.first_xy, feats.lines.last_xy]),
+            lines=np.concatenate((feats.lines.first_xy, feats.lines.last_xy), axis=1),
         )
 
     def _coast(self, scan: Scan, pred: Prediction, *, keyframe_made: bool = False) -> PoseEstimate:
@@ -1010,7 +1011,7 @@ def _model_variance(rel: Pose2, cv: CovarianceParams) -> FloatArray:
 def _lost(fit: Registration, min_points: int) -> bool:
     """Whether the registration failed: too few points matched, or its information is not a
     number (a solve that diverged), so that nothing it says can be believed."""
-    return fit.matched < min_points or not np.all(np.isfinite(fit.info_geometry))
+    return fit.matched < min_points or not np.isfinite(fit.info_geometry).all()
 
 
 def _usable(feats: Features, min_points: int) -> bool:
@@ -1043,6 +1044,15 @@ def _bend_m(a: tuple[float, float, float], b: tuple[float, float, float], tau_s:
     """How far points at `DESKEW_LEVER_M`, `tau_s` from the scan's stamp, move when deskewed
     with velocity b instead of a."""
     return tau_s * (math.hypot(a[0] - b[0], a[1] - b[1]) + DESKEW_LEVER_M * abs(a[2] - b[2]))
+
+
+def _kernel_array(a: np.ndarray, dtype: type) -> np.ndarray:
+    """`a` as a compiled kernel takes it: of `dtype`, contiguous, and writable as well (a
+    driver's read-only buffer would be another type to it, compiled anew at the first scan);
+    copied only when it is not (`np.require` alone costs more than the check)."""
+    if a.dtype == dtype and a.flags.c_contiguous and a.flags.writeable:
+        return a
+    return np.require(a, dtype, ("C", "W"))
 
 
 def _pose(x: FloatArray) -> Pose2:

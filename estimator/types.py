@@ -42,8 +42,13 @@ class Pose2:
         )
 
     def between(self, other: Pose2) -> Pose2:
-        """inv(self) ∘ other: `other` in the frame of `self`."""
-        return self.inverse().compose(other)
+        """inv(self) ∘ other: `other` in the frame of `self` (written out: one pose built, not
+        two, on the estimator's per-scan path)."""
+        c, s = math.cos(self.theta_rad), math.sin(self.theta_rad)
+        dx, dy = other.x_m - self.x_m, other.y_m - self.y_m
+        return Pose2(
+            c * dx + s * dy, -s * dx + c * dy, wrap_angle(other.theta_rad - self.theta_rad)
+        )
 
     def is_finite(self) -> bool:
         return math.isfinite(self.x_m) and math.isfinite(self.y_m) and math.isfinite(self.theta_rad)

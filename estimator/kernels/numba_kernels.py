@@ -1122,3 +1122,61 @@ def extract(
         second,
         corners,
     )
+
+
+# --- the information's eigen decomposition ------------------------------------------------------
+
+
+@_jit
+def eigh3(m: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """`numpy_kernels.eigh3` by cyclic Jacobi rotations: LAPACK's routine, called from numpy
+    on a 3×3, costs tens of µs per scan in its wrappers; a handful of rotations cost less than
+    one µs, and Jacobi is as accurate (every eigenvalue to a few ulps of the largest)."""
+    a = np.empty((3, 3))
+    for i in range(3):
+        for j in range(3):
+            a[i, j] = 0.5 * (m[i, j] + m[j, i])
+    vec = np.eye(3)
+    if not np.isfinite(a).all():
+        return np.full(3, np.nan), vec
+    for _sweep in range(32):  # converges quadratically: 3×3 needs about five sweeps
+        off = a[0, 1] * a[0, 1] + a[0, 2] * a[0, 2] + a[1, 2] * a[1, 2]
+        if off == 0.0 or off <= 1e-36 * (a[0, 0] * a[0, 0] + a[1, 1] * a[1, 1] + a[2, 2] * a[2, 2]):
+            break
+        for p in range(2):
+            for q in range(p + 1, 3):
+                apq = a[p, q]
+                if apq == 0.0:
+                    continue
+                # The rotation that zeroes a[p, q] (Numerical Recipes §11.1, the smaller angle).
+                theta = (a[q, q] - a[p, p]) / (2.0 * apq)
+                t = 1.0 / (abs(theta) + math.sqrt(theta * theta + 1.0))
+                if theta < 0.0:
+                    t = -t
+                c = 1.0 / math.sqrt(t * t + 1.0)
+                s = t * c
+                a[p, p] -= t * apq
+                a[q, q] += t * apq
+                a[p, q] = a[q, p] = 0.0
+                r = 3 - p - q  # the third index
+                arp, arq = a[r, p], a[r, q]
+                a[r, p] = a[p, r] = c * arp - s * arq
+                a[r, q] = a[q, r] = s * arp + c * arq
+                for k in range(3):
+                    vkp, vkq = vec[k, p], vec[k, q]
+                    vec[k, p] = c * vkp - s * vkq
+                    vec[k, q] = s * vkp + c * vkq
+    lam = np.array([a[0, 0], a[1, 1], a[2, 2]])
+    order = np.argsort(lam)
+    lam_sorted = lam[order]
+    out = np.empty((3, 3))
+    for j in range(3):
+        col = order[j]
+        largest = vec[0, col]
+        for k in range(1, 3):
+            if abs(vec[k, col]) > abs(largest):
+                largest = vec[k, col]
+        sign = -1.0 if largest < 0.0 else 1.0
+        for k in range(3):
+            out[k, j] = sign * vec[k, col]
+    return lam_sorted, out

@@ -787,3 +787,18 @@ def extract(
         corner_sigma_floor_m,
     )
     return xy, shift, fit, start, stop, first, second, corners
+
+
+# --- the information's eigen decomposition ------------------------------------------------------
+
+
+def eigh3(m: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """Eigenvalues (ascending) and eigenvectors (columns) of the symmetric part of a 3×3 `m`
+    (an information or a covariance), each vector signed so that its largest component is
+    positive (a decomposition has either sign; the compiled one must give the same). A matrix
+    that is not finite has NaN eigenvalues (and the identity's vectors), not an exception."""
+    if not np.isfinite(m).all():
+        return np.full(3, np.nan), np.eye(3)
+    lam, vec = np.linalg.eigh(0.5 * (m + m.T))
+    largest = vec[np.abs(vec).argmax(axis=0), np.arange(3)]
+    return lam, vec * np.where(largest < 0.0, -1.0, 1.0)

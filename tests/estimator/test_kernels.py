@@ -257,6 +257,7 @@ def _kernel_calls(scan: Scan) -> list[tuple[str, tuple[Any, ...]]]:
             "consistent_pairs",
             (src, np.ascontiguousarray(dst + [[0.3, 0.0]] * (np.arange(n) % 3 == 0)[:, None]), 0.1),
         ),
+        ("eigh3", (_information(feats),)),
         (
             "rotation_vote",
             (
@@ -271,6 +272,24 @@ def _kernel_calls(scan: Scan) -> list[tuple[str, tuple[Any, ...]]]:
             ),
         ),
     ]
+
+
+def _information(feats: Features) -> np.ndarray:
+    """A point-to-line information matrix (x, y, θ) of the scene's points against its own
+    lines' normals, scaled to a largest eigenvalue near 1 (a corridor's is nearly singular)."""
+    lines = feats.lines
+    nx, ny, px, py = [], [], [], []
+    for k in range(len(lines)):
+        sl = slice(int(lines.start[k]), int(lines.stop[k]))
+        pts = feats.xy[sl]
+        nx += [math.cos(lines.alpha_rad[k])] * len(pts)
+        ny += [math.sin(lines.alpha_rad[k])] * len(pts)
+        px += pts[:, 0].tolist()
+        py += pts[:, 1].tolist()
+    n_x, n_y, p_x, p_y = map(np.array, (nx, ny, px, py))
+    jac = np.column_stack([n_x, n_y, p_x * n_y - p_y * n_x])
+    h = jac.T @ jac
+    return np.ascontiguousarray(h / np.trace(h))
 
 
 CALLS = [(name, k, call) for name, scan in SCENES for k, call in enumerate(_kernel_calls(scan))]
@@ -292,6 +311,41 @@ def test_compiled_kernels_equal_the_numpy_reference(
     want = getattr(numpy_kernels, name)(*args)
     got = getattr(compiled, name)(*args)
     _same(got, want, f"{scene}: {name}")
+
+
+@needs_numba
+def test_the_eigen_decompositions_agree_on_hard_matrices() -> None:
+    """Jacobi (compiled) and LAPACK (numpy) on what a registration can hand them: eigenvalues
+    spread over 16 decades, a singular direction (a corridor's axis), repeated eigenvalues, an
+    asymmetric rounding, zero, and a non-finite matrix. Eigenvalues agree to 1e-12 of the largest
+    and every decomposition rebuilds its matrix; where the eigenvalues are distinct, the (signed)
+    vectors agree too."""
+    compiled = kernels.load("numba")
+    rng = np.random.default_rng(7)
+    for k in range(500):
+        q, _ = np.linalg.qr(rng.normal(size=(3, 3)))
+        lam = np.sort(10.0 ** rng.uniform(-6.0, 10.0, 3))
+        if k % 5 == 0:
+            lam[0] = 0.0  # singular
+        if k % 7 == 0:
+            lam[1] = lam[2]  # a repeated pair: any basis of its plane is right
+        m = (q * lam) @ q.T
+        m[0, 1] += 1e-12 * lam[-1]  # not quite symmetric: both take the symmetric part
+        want_lam, want_vec = numpy_kernels.eigh3(m)
+        got_lam, got_vec = compiled.eigh3(m)
+        scale = float(lam[-1])
+        np.testing.assert_allclose(got_lam, want_lam, rtol=0.0, atol=1e-12 * scale)
+        sym = 0.5 * (m + m.T)
+        np.testing.assert_allclose((got_vec * got_lam) @ got_vec.T, sym, atol=1e-12 * scale)
+        np.testing.assert_allclose(got_vec.T @ got_vec, np.eye(3), atol=1e-12)
+        gaps = np.diff(want_lam) > 1e-6 * scale
+        if gaps.all():
+            np.testing.assert_allclose(got_vec, want_vec, atol=1e-6)
+    for impl in (numpy_kernels, compiled):
+        lam, vec = impl.eigh3(np.zeros((3, 3)))
+        assert np.array_equal(lam, np.zeros(3)) and np.array_equal(vec, np.eye(3))
+        lam, vec = impl.eigh3(np.array([[1.0, 0.0, 0.0], [0.0, np.nan, 0.0], [0.0, 0.0, 1.0]]))
+        assert np.isnan(lam).all() and np.array_equal(vec, np.eye(3))
 
 
 def test_the_scenes_exercise_every_kernel() -> None:
@@ -322,6 +376,7 @@ _KERNELS = {
     "match_corners",
     "consistent_pairs",
     "rotation_vote",
+    "eigh3",
 }
 
 
@@ -334,6 +389,7 @@ _CALLED_BY_THE_ESTIMATOR = {
     "match_corners",
     "consistent_pairs",
     "rotation_vote",
+    "eigh3",
 }
 
 
