@@ -56,12 +56,12 @@ def covariance_from_eigen(
     degenerate_ratio: float,
     degenerate_sigma_m: float,
 ) -> tuple[FloatArray, bool]:
-    """`covariance_from_information` from the information's `eigen` decomposition."""
-    weak = lam <= max(float(lam[-1]), 1e-12) * degenerate_ratio
-    var = np.where(weak, degenerate_sigma_m**2, noise_scale**2 / np.maximum(lam, 1e-300))
-    cov_s = (vec * var[None, :]) @ vec.T
-    cov = cov_s / _LEVER_OUTER
-    return 0.5 * (cov + cov.T), bool(weak.any())
+    """`covariance_from_information` from the information's `eigen` decomposition (a kernel:
+    its dozen small array operations were a tenth of a scan's time)."""
+    cov, weak = kernels.active().covariance_from_eigen(
+        lam, vec, _LEVER_OUTER, noise_scale, degenerate_ratio, degenerate_sigma_m
+    )
+    return cov, bool(weak)
 
 
 def weak_directions(

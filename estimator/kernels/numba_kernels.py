@@ -1180,3 +1180,36 @@ def eigh3(m: FloatArray) -> tuple[FloatArray, FloatArray]:
         for k in range(3):
             out[k, j] = sign * vec[k, col]
     return lam_sorted, out
+
+
+@_jit
+def covariance_from_eigen(
+    lam: FloatArray,
+    vec: FloatArray,
+    lever_outer: FloatArray,
+    noise_scale: float,
+    degenerate_ratio: float,
+    degenerate_sigma_m: float,
+) -> tuple[FloatArray, bool]:
+    """`numpy_kernels.covariance_from_eigen`: V diag(var) Vᵀ written out."""
+    strongest = max(lam[2], 1e-12)
+    var = np.empty(3)
+    weak = False
+    for k in range(3):
+        if lam[k] <= strongest * degenerate_ratio:
+            var[k] = degenerate_sigma_m**2
+            weak = True
+        else:
+            var[k] = noise_scale**2 / max(lam[k], 1e-300)
+    cov = np.empty((3, 3))
+    for i in range(3):
+        for j in range(3):
+            total = 0.0
+            for k in range(3):
+                total += vec[i, k] * var[k] * vec[j, k]
+            cov[i, j] = total / lever_outer[i, j]
+    out = np.empty((3, 3))
+    for i in range(3):
+        for j in range(3):
+            out[i, j] = 0.5 * (cov[i, j] + cov[j, i])
+    return out, weak

@@ -802,3 +802,19 @@ def eigh3(m: FloatArray) -> tuple[FloatArray, FloatArray]:
     lam, vec = np.linalg.eigh(0.5 * (m + m.T))
     largest = vec[np.abs(vec).argmax(axis=0), np.arange(3)]
     return lam, vec * np.where(largest < 0.0, -1.0, 1.0)
+
+
+def covariance_from_eigen(
+    lam: FloatArray,
+    vec: FloatArray,
+    lever_outer: FloatArray,
+    noise_scale: float,
+    degenerate_ratio: float,
+    degenerate_sigma_m: float,
+) -> tuple[FloatArray, bool]:
+    """`estimator.covariance.covariance_from_eigen` (which says what it is) of the lever-scaled
+    decomposition `lam`, `vec`, with `lever_outer` the scaling's outer product."""
+    weak = lam <= max(float(lam[-1]), 1e-12) * degenerate_ratio
+    var = np.where(weak, degenerate_sigma_m**2, noise_scale**2 / np.maximum(lam, 1e-300))
+    cov = ((vec * var[None, :]) @ vec.T) / lever_outer
+    return 0.5 * (cov + cov.T), bool(weak.any())

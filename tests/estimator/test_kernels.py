@@ -259,6 +259,16 @@ def _kernel_calls(scan: Scan) -> list[tuple[str, tuple[Any, ...]]]:
         ),
         ("eigh3", (_information(feats),)),
         (
+            "covariance_from_eigen",
+            (
+                *numpy_kernels.eigh3(_information(feats)),
+                np.outer([1.0, 1.0, 2.0], [1.0, 1.0, 2.0]),
+                1.3,
+                1e-3,
+                1.0,
+            ),
+        ),
+        (
             "rotation_vote",
             (
                 lines.alpha_rad,
@@ -377,6 +387,7 @@ _KERNELS = {
     "consistent_pairs",
     "rotation_vote",
     "eigh3",
+    "covariance_from_eigen",
 }
 
 
@@ -390,6 +401,7 @@ _CALLED_BY_THE_ESTIMATOR = {
     "consistent_pairs",
     "rotation_vote",
     "eigh3",
+    "covariance_from_eigen",
 }
 
 
