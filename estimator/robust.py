@@ -340,8 +340,10 @@ class RobustEstimator:
             if pred.odometry and odometry is not None and tau is not None
             else None
         )
-        if beam_motion is None or tau is None:
-            return self._motion.velocity, False
+        if tau is None:
+            return self._motion.velocity, False  # no beam times: nothing is deskewed
+        if beam_motion is None:
+            return self._motion.sweep_velocity(stamp_ns, _mean_tau(tau)), False
         return _mean_velocity(beam_motion * self._odometry_scale, tau), True
 
     def _features(
@@ -463,16 +465,18 @@ class RobustEstimator:
         and that velocity; None where that would not move a point by the range noise.
 
         The constant velocity is the last scan's: deskewing with it alone feeds its error
-        back and oscillates. The registered pose gives this scan's own velocity; where it
-        bends the sweep visibly otherwise, the points are deskewed with it and refined at the
-        narrow gate. (A scan without beam times, or matched too poorly to say, is kept.)
+        back and oscillates. The registered pose gives this scan's own velocity (carried to
+        the sweep's middle by the sustained acceleration, `ConstantVelocity.sweep_velocity`);
+        where it bends the sweep visibly otherwise, the points are deskewed with it and
+        refined at the narrow gate. (A scan without beam times, or matched too poorly to say,
+        is kept.)
         """
         prm = self.params
         if tau is None or fit.matched < prm.min_points:
             return None
         assert self._stamp_ns is not None  # this scan's, set by `_update`
-        implied = self._motion.implied_velocity(
-            self._pose.between(kf.pose.compose(fit.pose)), self._stamp_ns
+        implied = self._motion.sweep_velocity(
+            self._stamp_ns, _mean_tau(tau), self._pose.between(kf.pose.compose(fit.pose))
         )
         if not _bend_m(velocity, implied, float(np.abs(tau).max())) > prm.range_sigma_m:
             return None
@@ -1038,6 +1042,11 @@ def _mean_velocity(motion: FloatArray, tau: FloatArray) -> tuple[float, float, f
         return (0.0, 0.0, 0.0)
     vx, vy, w = (tau @ motion / tt).tolist()
     return (vx, vy, w)
+
+
+def _mean_tau(tau: FloatArray) -> float:
+    """The beams' mean time after the stamp (s): where the sweep's middle lies."""
+    return float(tau.mean()) if tau.size else 0.0
 
 
 def _bend_m(a: tuple[float, float, float], b: tuple[float, float, float], tau_s: float) -> float:

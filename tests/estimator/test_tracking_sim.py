@@ -41,6 +41,22 @@ def test_spins_at_1_2_rad_s_keep_the_rotation(
     assert rot.max() <= 1.0
 
 
+def test_turns_at_1_rad_s_keep_the_rotation() -> None:
+    """The warehouse route's turns at every aisle end (1.0 rad/s, 1.5 rad/s²) on the 10 Hz
+    RPLIDAR, lidar alone: at most 0.1° per 1 s window on average, never above 1°. The
+    deskew's velocity is carried to the sweep's middle by the sustained acceleration
+    (`ConstantVelocity.sweep_velocity`); taken from the last interval as it was, it lags a
+    turn's ramp by one to two sweeps, and the turns measured 0.101°."""
+    scenario = make_scenario("warehouse-turns")
+    run = track_scenario(scenario, "lidar")
+    _, rot, t = window_errors(run, 1.0)
+    turns = scenario.mask("turns", t) & scenario.mask("turns", t + 1.0)
+    assert turns.sum() >= 20
+    print(f"turn rotation, 1 s windows: mean {rot[turns].mean():.3f}°, max {rot.max():.3f}°")
+    assert rot[turns].mean() <= 0.1
+    assert rot.max() <= 1.0
+
+
 def test_a_featureless_corridor_invents_no_motion() -> None:
     """Two bare walls: lidar alone cannot see the axis. The estimate never moves faster than
     the true top speed + 20 %, says `degenerate`, and its covariance grows to cover the error;
