@@ -33,6 +33,7 @@ class ConstantVelocity:
         self._period_s = 0.0
         self._stamp_ns: int | None = None
         self._acceleration = SustainedAcceleration()
+        self._measured = False  # the increment held was measured, not damped or reset
 
     def reset(self) -> None:
         """Forget the motion: the next prediction is standing still."""
@@ -40,6 +41,7 @@ class ConstantVelocity:
         self._period_s = 0.0
         self._stamp_ns = None
         self._acceleration.reset()
+        self._measured = False
 
     def _ratio(self, stamp_ns: int) -> float | None:
         """Time since the last scan in units of the usual period, if it is plausible."""
@@ -59,7 +61,7 @@ class ConstantVelocity:
         k = self._ratio(stamp_ns) or 1.0
         # Stored per usual period, so that a dropped scan does not double the next prediction.
         new = self._limited(Pose2(increment.x_m / k, increment.y_m / k, increment.theta_rad / k))
-        if self._period_s > 0.0:
+        if self._period_s > 0.0 and self._measured:  # (a coasted increment was no motion's)
             old, per_s2 = self._increment, self._period_s**-2
             self._acceleration.add(
                 (
@@ -69,6 +71,7 @@ class ConstantVelocity:
                 )
             )
         self._increment = new
+        self._measured = True
         self._track_period(stamp_ns)
 
     def sweep_velocity(
@@ -138,6 +141,7 @@ class ConstantVelocity:
         inc, k = self._increment, self._damping
         self._increment = Pose2(k * inc.x_m, k * inc.y_m, k * inc.theta_rad)
         self._acceleration.reset()  # a damping is not the robot's acceleration
+        self._measured = False
         self._track_period(stamp_ns)
 
     def _track_period(self, stamp_ns: int) -> None:

@@ -62,6 +62,13 @@ def test_a_coast_or_a_reset_forgets_the_acceleration() -> None:
     assert model.sweep_velocity(stamp_ns, 0.05) != model.velocity
     model.coast(stamp_ns)
     assert model.sweep_velocity(stamp_ns + PERIOD_NS, 0.05) == model.velocity
+    # Nor is the step from the damped velocity back to a measured one an acceleration: two
+    # measured scans after it give one change (none sustained yet), three give two.
+    for k, turned in enumerate((0.25, 0.30), start=1):
+        model.update(Pose2(0.0, 0.0, turned), stamp_ns + k * PERIOD_NS)
+    assert model.sweep_velocity(stamp_ns + 3 * PERIOD_NS, 0.05) == model.velocity
+    model.update(Pose2(0.0, 0.0, 0.35), stamp_ns + 3 * PERIOD_NS)
+    assert model.sweep_velocity(stamp_ns + 4 * PERIOD_NS, 0.05)[2] > model.velocity[2]
     model, _ = _spun_up(1.5, 6)
     model.reset()
     assert model.sweep_velocity(stamp_ns, 0.05) == (0.0, 0.0, 0.0)
