@@ -23,7 +23,7 @@ class Pacer:
     """At most `hz` picks a second: the k-th pick is the first event at or after the grid time
     `t0 + k / hz`, less half the stream's own interval (so that an event due on the grid but
     stamped a little early is not put off to the next one), and never two picks within
-    `MIN_GAP` of a period.
+    `MIN_GAP` of a period; a pick later than that allowance moves the grid on with it.
 
     A gap longer than a period restarts the grid at the next pick; a time that goes back (a
     device reopened on another clock) starts afresh.
@@ -58,6 +58,11 @@ class Pacer:
             return False
         if due is None or t_s - due > self.period_s:  # the first, or after a gap: a new grid
             due = t_s
+        # A pick later than its grid time by more than the early allowance moves the grid on
+        # with it: otherwise the picks after it could catch up, taking their events early, and
+        # give more than `hz` in a stretch of ten periods (a 10 Hz stream with ±25 % jitter
+        # paced at 9 Hz: 12 picks in 1.11 s).
+        due = max(due, t_s - early_s)
         self._due_s = due + self.period_s
         self._last_pick_s = t_s
         return True

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from hypothesis import given
+from hypothesis import example, given
 from hypothesis import strategies as st
 
 from daemon.pacing import MIN_GAP, Pacer
@@ -54,6 +54,8 @@ def test_after_a_gap_and_after_the_clock_goes_back_it_starts_again() -> None:
     jitter=st.floats(0.0, 0.3),
     seed=st.integers(0, 1000),
 )
+# Found by hypothesis: a late pick let the next ones catch up (12 picks in ten periods).
+@example(rate_hz=10.0, hz=9.0, jitter=0.25, seed=0)
 def test_never_more_than_hz(rate_hz: float, hz: float, jitter: float, seed: int) -> None:
     """Over any stream, in any window of ten periods, at most ten picks and a jitter's one
     more, and never two picks within `MIN_GAP` of a period."""
