@@ -18,6 +18,7 @@ from dataclasses import fields
 from daemon.config import DaemonConfig
 from daemon.logging import get_logger
 from daemon.slot import LatestSlot
+from daemon.thread_names import name_os_thread
 from drivers.driver import LidarDriver
 from drivers.stats import DriverStats
 from estimator.scan import Scan
@@ -74,6 +75,7 @@ class Reader:
 
     def run(self) -> None:
         """Open, read and reopen until `stop` is set; always leaves the device closed."""
+        name_os_thread()  # its CPU is then told apart from outside (`top -H`)
         delay_s = self._cfg.backoff_min_s
         gap = False  # the next scan follows a device gap
         try:

@@ -25,35 +25,47 @@ class Item(Generic[T]):
 
 
 class LatestSlot(Generic[T]):
-    """A one-place mailbox that keeps the newest value; thread-safe."""
+    """A one-place mailbox that keeps the newest value; thread-safe.
+
+    The taker waits on a bare lock used as a signal (released while a value is there or the
+    slot is closed): one futex per hand-over. A `threading.Condition` allocates a lock per wait
+    and passes through a reentrant lock and a waiter list on both sides, and its Python, cold
+    after every idle wait, was most of what the hand-over cost.
+    """
 
     def __init__(self) -> None:
-        self._cond = threading.Condition()
+        self._lock = threading.Lock()  # guards the fields below
+        self._ready = threading.Lock()  # held while there is nothing to take and not closed
+        self._ready.acquire()
         self._item: Item[T] | None = None
         self._closed = False
         self.dropped = 0  # values replaced before anyone took them
 
     def put(self, value: T, discontinuity: bool = False) -> bool:
         """Offer `value`; returns True if it replaced an unprocessed one (a drop)."""
-        with self._cond:
-            replaced = self._item is not None
-            if self._item is not None:
+        with self._lock:
+            previous = self._item
+            if previous is not None:
                 self.dropped += 1
-                discontinuity = discontinuity or self._item.discontinuity
+                discontinuity = discontinuity or previous.discontinuity
             self._item = Item(value, discontinuity)
-            self._cond.notify()
-            return replaced
+            if previous is None and not self._closed:
+                self._ready.release()  # the taker may go
+            return previous is not None
 
     def take(self, timeout_s: float) -> Item[T] | None:
         """The newest value, waiting at most `timeout_s`; None on timeout or once closed."""
-        with self._cond:
-            if self._item is None and not self._closed:
-                self._cond.wait(timeout_s)
+        if not self._ready.acquire(timeout=max(timeout_s, 0.0)):
+            return None
+        with self._lock:
             item, self._item = self._item, None
+            if self._closed:
+                self._ready.release()  # closed: no later take waits
             return item
 
     def close(self) -> None:
         """Wake any waiting taker; later `take`s return what is left, then None."""
-        with self._cond:
+        with self._lock:
+            if not self._closed and self._item is None:
+                self._ready.release()
             self._closed = True
-            self._cond.notify_all()

@@ -23,6 +23,7 @@ from daemon.logging import get_logger
 from daemon.odometry import OdometryInput
 from daemon.pacing import Pacer
 from daemon.slot import LatestSlot
+from daemon.thread_names import name_os_thread
 from estimator import Estimator
 from estimator.scan import Scan
 from estimator.types import Pose2, PoseEstimate, wrap_angle
@@ -149,6 +150,7 @@ class Worker:
 
     def run(self) -> None:
         """Take scans and publish until `stop` is set."""
+        name_os_thread()  # its CPU is then told apart from outside (`top -H`)
         while not self._stop.is_set():
             self.last_progress_s = time.monotonic()
             item = self._slot.take(timeout_s=0.1)
@@ -262,8 +264,10 @@ class Worker:
         robot = self._mount.robot_pose(est.pose)
         vx, vy, omega = self._mount.robot_velocity(est.velocity)
         cov = self._mount.robot_covariance(est.pose, np.asarray(est.covariance, dtype=np.float64))
-        cov = 0.5 * (cov + cov.T)  # exactly symmetric on the wire, whatever the float noise
-        covariance = [float(v) for v in cov.reshape(9)]
+        # exactly symmetric on the wire, whatever the float noise: 0.5 · (C + Cᵀ), element by
+        # element on Python floats (the same IEEE operations as numpy's, without its calls)
+        c = cov.tolist()
+        covariance = [0.5 * (c[i][j] + c[j][i]) for i in range(3) for j in range(3)]
         if not all(math.isfinite(v) for v in covariance):
             covariance = [0.0] * 9
             covariance[0] = covariance[4] = covariance[8] = 1e6  # unknown, not NaN

@@ -47,6 +47,8 @@ def laser_angles_rad(device_deg: FloatArray, *, clockwise: bool) -> FloatArray:
 
 def valid_mask(ranges_m: FloatArray, min_range_m: float, max_range_m: float) -> BoolArray:
     """True for a measured range within [min, max] (0 is the protocols' "no return")."""
+    if min_range_m > 0.0:  # then `>= min` implies `> 0` (NaN fails both): one test fewer
+        return (ranges_m >= min_range_m) & (ranges_m <= max_range_m)
     return (ranges_m > 0.0) & (ranges_m >= min_range_m) & (ranges_m <= max_range_m)
 
 

@@ -62,8 +62,16 @@ class WrapCounter:
         self._count = 0
 
     def unwrap(self, raw: int) -> int:
-        """The unwrapped count of one raw reading."""
-        return int(self.unwrap_array(np.array([raw], np.int64))[0])
+        """The unwrapped count of one raw reading (`unwrap_array`'s arithmetic on plain ints:
+        a dozen numpy calls for one number cost more than the rest of a reply's timing)."""
+        value = int(raw) % self.modulus
+        if self._raw is None:
+            self._raw, self._count = value, value
+        step = (value - self._raw) % self.modulus
+        if step >= (self.modulus + 1) // 2:
+            step -= self.modulus
+        self._raw, self._count = value, self._count + step
+        return self._count
 
     def unwrap_array(self, raw: npt.ArrayLike) -> IntArray:
         """The unwrapped counts of consecutive raw readings (vectorised `unwrap`)."""
@@ -312,18 +320,27 @@ def _support_slope(
     The hull's end points are always on it, however late: an end edge steeper than any real
     skew is such a point (a bin that was all late) and is left out first.
     """
+    # The hull's loop on Python floats: the same IEEE operations as on numpy's scalars, each of
+    # which costs several times more (the refit runs after most scans' samples).
+    t_list: list[float] = ts.tolist()
+    a_list: list[float] = a.tolist()
     hull: list[int] = []
-    for i in range(ts.shape[0]):
+    for i in range(len(t_list)):
+        t_i, a_i = t_list[i], a_list[i]
         while len(hull) >= 2:
             j, k = hull[-2], hull[-1]
-            cross = (ts[k] - ts[j]) * (a[i] - a[j]) - (a[k] - a[j]) * (ts[i] - ts[j])
+            t_j, a_j = t_list[j], a_list[j]
+            cross = (t_list[k] - t_j) * (a_i - a_j) - (a_list[k] - a_j) * (t_i - t_j)
             if cross > 0.0:
                 break
             hull.pop()
         hull.append(i)
 
     def slope(j: int, k: int) -> float:
-        return float((a[k] - a[j]) / (ts[k] - ts[j]))
+        rise, run = a_list[k] - a_list[j], t_list[k] - t_list[j]
+        if run == 0.0:  # numpy's division by zero (±inf or NaN), not Python's exception
+            return float(np.float64(rise) / np.float64(run))
+        return rise / run
 
     while len(hull) >= 2 and slope(hull[0], hull[1]) < -max_skew:
         hull.pop(0)
@@ -334,6 +351,6 @@ def _support_slope(
     inside = ts[hull[0] : hull[-1] + 1]
     mean_t = float(inside.mean())
     for j, k in itertools.pairwise(hull):
-        if ts[k] >= mean_t:
+        if t_list[k] >= mean_t:
             return min(max(slope(j, k), -max_skew), max_skew)
     return 0.0

@@ -64,6 +64,29 @@ def decode_values(chars: U8Array | bytes, width: int) -> IntArray:
     return out
 
 
+@functools.lru_cache(maxsize=8)
+def _weights(width: int) -> IntArray:
+    weights = np.left_shift(1, 6 * np.arange(width - 1, -1, -1, dtype=np.int64))
+    weights.flags.writeable = False
+    return weights
+
+
+def _decode_checked(chars: U8Array, width: int) -> IntArray:
+    """`decode_values` of characters known to be SCIP ones (0x30..0x6F, as every decoded
+    payload's are): with each character's 6 bits apart, `(c0 << 12) | (c1 << 6) | c2` is
+    `c0·4096 + c1·64 + c2`, one matrix product instead of a shift and an OR per column."""
+    values: IntArray = np.matmul((chars - np.uint8(0x30)).reshape(-1, width), _weights(width))
+    return values
+
+
+def _decode_timestamp(chars: bytes) -> int:
+    """`decode_values(chars, 4)[0]` of 4 SCIP characters, on plain ints."""
+    value = 0
+    for char in chars:
+        value = (value << 6) | (char - 0x30)
+    return value
+
+
 def encode_data_block(payload: bytes) -> bytes:
     """Split encoded values into ≤ 64-char lines, each with its checksum and LF."""
     return b"".join(
@@ -223,26 +246,35 @@ class ScipDecoder:
         return out
 
     def _parse_block(self, block: bytes) -> Frame | None:
-        lines = block.split(b"\n")
-        start = self._find_reply(lines)
-        if start is None:
-            self.stats.bytes_skipped += len(block) + 2
-            self.stats.resyncs += 1
-            return None
-        line_no, col = start
-        skipped = sum(len(x) + 1 for x in lines[:line_no]) + col
+        head = block.split(b"\n", 2)
+        col = _reply_column(head[0], head[1]) if len(head) == 3 else None
+        if col is not None:
+            # The usual block: the reply from its first line on. Its data lines go to the
+            # decoder as they are, not split into lines and joined again.
+            line_no, echo_line, status_line = 0, head[0], head[1]
+            rest: bytes | None = head[2]
+            skipped = col
+        else:
+            lines = block.split(b"\n")
+            start = self._find_reply(lines)
+            if start is None:
+                self.stats.bytes_skipped += len(block) + 2
+                self.stats.resyncs += 1
+                return None
+            line_no, col = start
+            skipped = sum(len(x) + 1 for x in lines[:line_no]) + col
+            echo_line, status_line = lines[line_no], lines[line_no + 1]
+            rest = b"\n".join(lines[line_no + 2 :]) if len(lines) > line_no + 2 else None
         if skipped:
             self.stats.bytes_skipped += skipped
             self.stats.resyncs += 1
-        echo = lines[line_no][col:].decode("ascii")
-        status_line = lines[line_no + 1]
+        echo = echo_line[col:].decode("ascii")
         status = status_line[:2].decode("ascii", "replace")
-        body = lines[line_no + 2 :]
         command = _command_of(echo)
-        if command in SCAN_COMMANDS and status in ("00", "99") and body:
-            return self._parse_scan(echo, status, body, block, line_no)
+        if command in SCAN_COMMANDS and status in ("00", "99") and rest is not None:
+            return self._parse_scan(echo, status, rest)
         info: dict[str, str] = {}
-        for line in body:
+        for line in [] if rest is None else rest.split(b"\n"):
             # LABEL:value;sum, checksum over LABEL:value (without ';')
             if len(line) < 3 or line[-2:-1] != b";" or checksum(line[:-2]) != line[-1]:
                 self.stats.bad_checksum += 1
@@ -255,18 +287,13 @@ class ScipDecoder:
     def _find_reply(self, lines: list[bytes]) -> tuple[int, int] | None:
         """(line, column) of the echo that starts the reply in this block, or None."""
         for i in range(len(lines) - 1):
-            status = lines[i + 1]
-            if len(status) != 3 or checksum(status[:2]) != status[2]:
-                # a status line without checksum exists only on the SCIP 1.1 switch; require it
-                continue
-            match = _ECHO.search(lines[i])
-            if match is not None:
-                return i, match.start()
+            col = _reply_column(lines[i], lines[i + 1])
+            if col is not None:
+                return i, col
         return None
 
-    def _parse_scan(
-        self, echo: str, status: str, body: list[bytes], block: bytes, line_no: int
-    ) -> ScipScan | None:
+    def _parse_scan(self, echo: str, status: str, body: bytes) -> ScipScan | None:
+        """The scan of a reply whose lines after the status are `body` (joined by LFs)."""
         try:
             start_step, end_step, cluster = int(echo[2:6]), int(echo[6:10]), int(echo[10:12])
             remaining = int(echo[13:15]) if echo[0] == "M" and len(echo) >= 15 else 0
@@ -279,12 +306,12 @@ class ScipDecoder:
         if expected <= 0:
             self.stats.rejected += 1
             return None
-        decoded = _decode_lines(b"\n".join(body) + b"\n", expected * width)
+        decoded = _decode_lines(body + b"\n", expected * width)
         if decoded is None:
             self.stats.rejected += 1
             return None
         payload, char_ok, bad_lines = decoded
-        ranges_mm = decode_values(payload[4:], width)
+        ranges_mm = _decode_checked(payload[4:], width)
         if char_ok is None:  # undamaged
             good = np.ones(expected, bool)
         else:
@@ -299,7 +326,7 @@ class ScipDecoder:
         return ScipScan(
             echo=echo,
             status=status,
-            timestamp_ms=int(decode_values(payload[:4], 4)[0]),
+            timestamp_ms=_decode_timestamp(payload[:4].tobytes()),
             start_step=start_step,
             end_step=end_step,
             cluster=cluster_n,
@@ -308,6 +335,15 @@ class ScipDecoder:
             good=good,
             bad_lines=bad_lines,
         )
+
+
+def _reply_column(line: bytes, status: bytes) -> int | None:
+    """Where in `line` a reply's echo starts when `status` is its status line, or None."""
+    if len(status) != 3 or checksum(status[:2]) != status[2]:
+        # a status line without checksum exists only on the SCIP 1.1 switch; require it
+        return None
+    match = _ECHO.search(line)
+    return None if match is None else match.start()
 
 
 def _lines_ok(text: U8Array, starts: IntArray, ends: IntArray) -> BoolArray:
@@ -336,6 +372,68 @@ def _layout(n_chars: int) -> tuple[IntArray, IntArray]:
     return lengths, offsets
 
 
+@dataclass(frozen=True, slots=True, eq=False)
+class _Clean:
+    """Where everything lies in an undamaged scan body of a given size (see `_clean_payload`)."""
+
+    size: int  # bytes of the body, every line's LF included
+    lines: int  # its lines: the timestamp's, then the data lines
+    lf_stride: bytes  # what `body[5 : stride_end : 66]` is: the LFs of all lines but a short last
+    stride_end: int
+    payload: IntArray  # the body's index of each payload character (timestamp, then data)
+    sum_starts: IntArray  # each line's first character in the payload
+    checksums: IntArray  # the body's index of each line's checksum character
+
+
+# Every byte a line may hold: SCIP's characters (0x30..0x6F, as `_lines_ok`) and its LF.
+_LINE_BYTES = bytes(range(0x30, 0x70)) + b"\n"
+
+
+@functools.lru_cache(maxsize=16)
+def _clean_layout(n_chars: int) -> _Clean:
+    lengths, offsets = _layout(n_chars)
+    ends = np.cumsum(lengths + 1) - 1  # each line's LF
+    starts = ends - lengths
+    content = lengths - 1
+    payload = np.concatenate([np.arange(a, a + n) for a, n in zip(starts, content, strict=True)])
+    n_strided = int(np.sum(lengths == LINE_CHARS + 1)) + 1  # the 5-char timestamp line first
+    stride_end = 5 + (LINE_CHARS + 2) * (n_strided - 1) + 1
+    for array in (payload, offsets, ends):
+        array.flags.writeable = False
+    return _Clean(
+        size=int(ends[-1]) + 1,
+        lines=int(lengths.shape[0]),
+        lf_stride=b"\n" * n_strided,
+        stride_end=stride_end,
+        payload=payload,
+        sum_starts=offsets,
+        checksums=np.asarray(ends - 1),
+    )
+
+
+def _clean_payload(body: bytes, n_chars: int) -> U8Array | None:
+    """The payload of an undamaged scan `body`, or None when anything is off (then the general
+    `_decode_lines` decides). Exactly its undamaged case: every line in place with its length,
+    every character a SCIP one, every checksum right; but with byte operations (C speed) and a
+    handful of numpy calls on cached indices instead of finding and measuring each line."""
+    clean = _clean_layout(n_chars)
+    if (
+        len(body) != clean.size
+        or body.count(b"\n") != clean.lines
+        or body[5 : clean.stride_end : LINE_CHARS + 2] != clean.lf_stride
+        or body[-1:] != b"\n"
+        or body.translate(None, _LINE_BYTES)
+    ):
+        return None
+    text = np.frombuffer(body, np.uint8)
+    payload = text[clean.payload]
+    sums = np.add.reduceat(payload, clean.sum_starts, dtype=np.int64)
+    if not bool((((sums & 0x3F) + 0x30) == text[clean.checksums]).all()):
+        return None
+    result: U8Array = payload
+    return result
+
+
 def _decode_lines(body: bytes, n_chars: int) -> tuple[U8Array, BoolArray | None, int] | None:
     """The timestamp and `n_chars` data characters of a scan's `body` (its lines, each + LF).
 
@@ -351,6 +449,9 @@ def _decode_lines(body: bytes, n_chars: int) -> tuple[U8Array, BoolArray | None,
     dropped, or an LF created or destroyed, misplaces the line it is in, so lines are matched
     against the expected layout from the start and from the end; what neither places is lost.
     """
+    clean = _clean_payload(body, n_chars)
+    if clean is not None:
+        return clean, None, 0  # the usual case: an undamaged reply
     exp_len, exp_off = _layout(n_chars)
     if abs(len(body) - int(exp_len.sum()) - exp_len.shape[0]) > 1:
         return None

@@ -12,10 +12,12 @@ dropped; one merely late (read behind) keeps its own time.
 
 from __future__ import annotations
 
+import functools
 import math
 from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 
 from drivers.assembly import valid_mask
 from drivers.base import BaseDriver
@@ -32,6 +34,8 @@ from drivers.hokuyo import (
 )
 from drivers.stats import FrameStats
 from estimator.scan import Scan
+
+FloatArray = npt.NDArray[np.float64]
 
 _REQUIRED_PP = ("DMIN", "DMAX", "ARES", "AMIN", "AMAX", "AFRT", "SCAN")
 
@@ -178,24 +182,25 @@ class HokuyoDriver(BaseDriver):
         """The Scan of one reply whose step 0 was at device time `step0_s`."""
         p = self._params
         n = frame.ranges_mm.shape[0]
-        # a cluster's range is reported at the middle of its steps
-        steps = frame.start_step + frame.cluster * np.arange(n) + (frame.cluster - 1) / 2.0
-        angles = np.asarray((steps - p["AFRT"]) * (2.0 * math.pi / p["ARES"]), np.float64)
-        ranges_m = frame.ranges_mm.astype(np.float64) / 1000.0
+        angles_rad, offsets_s, first_step = self._beam_layout(
+            frame.start_step, frame.cluster, n, p["AFRT"], p["ARES"], self._step_s
+        )
+        # (int64 / float is the float64 conversion, then the division: the same numbers)
+        ranges_m = np.true_divide(frame.ranges_mm, 1000.0)
         max_m = p["DMAX"] / 1000.0
         if self.max_range_cap_m is not None:
             max_m = min(max_m, self.max_range_cap_m)
         # values below DMIN are error codes (no echo, low intensity, …), not distances; values on
         # a data line that failed its checksum are lost, not measured
         valid = valid_mask(ranges_m, p["DMIN"] / 1000.0, max_m) & frame.good
-        offsets = (steps - steps[0]) * self._step_s * self.clock.rate
+        offsets = offsets_s * self.clock.rate
         self._seq += 1
-        stamp_ns = self.clock.host_ns(step0_s + float(steps[0]) * self._step_s)
+        stamp_ns = self.clock.host_ns(step0_s + first_step * self._step_s)
         stamp_ns = max(stamp_ns, self._last_stamp_ns + 1)  # also across a reconnect
         self._last_stamp_ns = stamp_ns
         return Scan(
             stamp_ns=stamp_ns,
-            angles_rad=angles,
+            angles_rad=angles_rad.copy(),  # the caller's to keep (and to change)
             ranges_m=ranges_m,
             valid=valid,
             time_offsets_s=offsets,
@@ -203,9 +208,23 @@ class HokuyoDriver(BaseDriver):
             seq=self._seq,
             meta={
                 "device_timestamp_ms": frame.timestamp_ms,
-                "beams_lost": int(n - int(frame.good.sum())),
+                "beams_lost": int(n - np.count_nonzero(frame.good)),
             },
         )
+
+    @staticmethod
+    @functools.lru_cache(maxsize=8)
+    def _beam_layout(
+        start_step: int, cluster: int, n: int, afrt: int, ares: int, step_s: float
+    ) -> tuple[FloatArray, FloatArray, float]:
+        """(beam angles, beam times after the first at the sensor's rate, the first beam's
+        step): the same for every reply of one MD command, so computed once."""
+        # a cluster's range is reported at the middle of its steps
+        steps = start_step + cluster * np.arange(n) + (cluster - 1) / 2.0
+        angles = np.asarray((steps - afrt) * (2.0 * math.pi / ares), np.float64)
+        offsets = (steps - steps[0]) * step_s  # × the clock's rate, per scan
+        angles.flags.writeable = offsets.flags.writeable = False
+        return angles, offsets, float(steps[0])
 
     def _decoder_stats(self) -> FrameStats:
         return self._decoder.stats

@@ -32,6 +32,7 @@ from drivers.ld06 import (
     Ld06Decoder,
     Points,
 )
+from drivers.numeric import median
 from drivers.stats import FrameStats
 from estimator.scan import FloatArray, Scan
 
@@ -184,7 +185,7 @@ class Ld06Driver(BaseDriver):
             device_s = np.concatenate([self._timer.times_s(p) for p in batches])
             # the read's last packet left the device after its last point, then the wire
             self.clock.update(float(device_s[-1]) + self._wire_s, recv_ns)
-            speed = float(np.median(np.concatenate([p.speed_deg_s for p in batches])))
+            speed = median(np.concatenate([p.speed_deg_s for p in batches]))
             scans = self._assembler.push(
                 np.concatenate([p.angle_deg for p in batches]),
                 np.concatenate([p.distance_mm for p in batches]),

@@ -17,6 +17,7 @@ from drivers.assembly import SweepAssembler
 from drivers.base import BaseDriver
 from drivers.clock import DeviceClock
 from drivers.errors import DeviceError, DriverConfigError
+from drivers.numeric import median
 from drivers.rplidar import (
     CAPSULE_SIZE,
     LEGACY_SAMPLE_US,
@@ -73,7 +74,7 @@ class SampleCounter:
         prev[1:] = angle_deg[:-1]
         prev[0] = angle_deg[0] if self._last_deg is None else self._last_deg
         step = np.mod(angle_deg - prev, 360.0)
-        typical = float(np.median(step[1:])) if n > 8 else 0.0
+        typical = median(step[1:]) if n > 8 else 0.0
         advance = np.ones(n)
         if self._last_deg is None:
             advance[0] = 0.0
@@ -240,8 +241,20 @@ class RplidarDriver(BaseDriver):
         self._pending = []
         batches = [f for f in frames if isinstance(f, Measurements) and len(f)]
         scans: list[Scan] = []
-        if batches:
+        if len(batches) == 1:  # the usual read: its arrays as they are, not copies of them
+            (batch,) = batches
+            angle, distance_mm, quality, start = (
+                batch.angle_deg,
+                batch.distance_mm,
+                batch.quality,
+                batch.start,
+            )
+        elif batches:
             angle = np.concatenate([b.angle_deg for b in batches])
+            distance_mm = np.concatenate([b.distance_mm for b in batches])
+            quality = np.concatenate([b.quality for b in batches])
+            start = np.concatenate([b.start for b in batches])
+        if batches:
             sample_s = self._assembler.sample_period_s or LEGACY_SAMPLE_US * 1e-6
             device_s = self._counter.number(angle) * sample_s
             # the last sample received: a held capsule's, after those returned
@@ -249,10 +262,10 @@ class RplidarDriver(BaseDriver):
             self.clock.update(last_s + self._frame_wire_s, recv_ns)
             scans = self._assembler.push(
                 angle,
-                np.concatenate([b.distance_mm for b in batches]),
-                np.concatenate([b.quality for b in batches]).astype(np.float64),
+                distance_mm,
+                quality.astype(np.float64),
                 recv_ns,
-                start=np.concatenate([b.start for b in batches]),
+                start=start,
                 device_time_s=device_s,
             )
         self._stats.scans = self._assembler.scans

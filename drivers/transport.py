@@ -7,6 +7,8 @@ reads with a bounded wait, writes, and maps every pyserial/OS failure to `Device
 from __future__ import annotations
 
 import contextlib
+import os
+import select
 from typing import Protocol
 
 import serial
@@ -57,6 +59,7 @@ class SerialTransport(OpenClose):
         self.timeout_s = timeout_s
         self._dtr = dtr
         self._serial: serial.SerialBase | None = None
+        self._fd: int | None = None  # a device path's descriptor, read directly (see `read`)
 
     @property
     def is_open(self) -> bool:
@@ -83,10 +86,17 @@ class SerialTransport(OpenClose):
         except (serial.SerialException, OSError, ValueError) as exc:
             raise DeviceError(f"cannot open {self.port}: {exc}") from exc
         self._serial = ser
+        # pyserial's POSIX port is a non-blocking descriptor; its read costs six system calls
+        # for one burst (in_waiting, select and read for the first byte, then again for the
+        # rest), which on a small or virtual machine cost more than decoding the burst. Read
+        # from the descriptor itself: select, then read. URLs keep pyserial's reads.
+        fd = getattr(ser, "fd", None)
+        self._fd = fd if type(ser) is serial.Serial and isinstance(fd, int) else None
 
     def close(self) -> None:
         """Close the port; idempotent and never raises (the device may already be gone)."""
         ser, self._serial = self._serial, None
+        self._fd = None
         if ser is not None:
             with contextlib.suppress(serial.SerialException, OSError):
                 ser.close()
@@ -102,7 +112,19 @@ class SerialTransport(OpenClose):
         Returns b"" on timeout. Raises `DeviceError` when the device is gone.
         """
         ser = self._port()
+        fd = self._fd
         try:
+            if fd is not None:
+                ready, _, _ = select.select([fd], [], [], self.timeout_s)
+                if not ready:
+                    return b""
+                data = os.read(fd, max_bytes)
+                if not data:  # what pyserial says of it, and raises
+                    raise DeviceError(
+                        f"read from {self.port} failed: device reports readiness to read but "
+                        "returned no data (device disconnected or multiple access on port?)"
+                    )
+                return data
             waiting = ser.in_waiting
             if waiting:
                 return bytes(ser.read(min(waiting, max_bytes)))
@@ -113,13 +135,21 @@ class SerialTransport(OpenClose):
             if waiting and max_bytes > 1:
                 return first + bytes(ser.read(min(waiting, max_bytes - 1)))
             return first
+        except BlockingIOError:
+            return b""  # select saw bytes another reader took (pyserial ignores it too)
         except (serial.SerialException, OSError) as exc:
             raise DeviceError(f"read from {self.port} failed: {exc}") from exc
 
     def read_available(self, max_bytes: int = 65536) -> bytes:
         """Return the bytes already received, without waiting (b"" if none)."""
         ser = self._port()
+        fd = self._fd
         try:
+            if fd is not None:
+                try:
+                    return os.read(fd, max_bytes)  # b"" at a hang-up, as in_waiting's 0
+                except BlockingIOError:
+                    return b""
             waiting = ser.in_waiting
             return bytes(ser.read(min(waiting, max_bytes))) if waiting else b""
         except (serial.SerialException, OSError) as exc:

@@ -43,24 +43,57 @@ def mime_of(encoding: object) -> str:
 
 def non_finite_path(obj: object, path: str = "$") -> str | None:
     """Where the first NaN or infinity is inside `obj` (Struct, list, dict, scalar), or None."""
+    found = _non_finite_steps(obj)
+    if found is None:
+        return None
+    # The path is spelt only once something is found: building it for every field and item
+    # cost more than the walk itself.
+    return path + "".join(f"[{step}]" if isinstance(step, int) else f".{step}" for step in found)
+
+
+def _non_finite_steps(obj: object) -> list[str | int] | None:
+    """The field names, list indices and dict keys that lead from `obj` to its first NaN or
+    infinity, outermost first (None: every number is finite)."""
     if isinstance(obj, float):
-        return None if math.isfinite(obj) else path
+        return None if math.isfinite(obj) else []
+    steps: list[str | int] | None = None
     if isinstance(obj, msgspec.Struct):
         for name in obj.__struct_fields__:
-            found = non_finite_path(getattr(obj, name), f"{path}.{name}")
-            if found:
-                return found
+            value = getattr(obj, name)
+            if isinstance(value, float):
+                if not math.isfinite(value):
+                    return [name]
+            elif isinstance(value, msgspec.Struct | list | tuple | dict):
+                steps = _non_finite_steps(value)
+                if steps is not None:
+                    return [name, *steps]
     elif isinstance(obj, list | tuple):
         for i, item in enumerate(obj):
-            found = non_finite_path(item, f"{path}[{i}]")
-            if found:
-                return found
+            if isinstance(item, float):
+                if not math.isfinite(item):
+                    return [i]
+            elif isinstance(item, msgspec.Struct | list | tuple | dict):
+                steps = _non_finite_steps(item)
+                if steps is not None:
+                    return [i, *steps]
     elif isinstance(obj, dict):
         for key, item in obj.items():
-            found = non_finite_path(item, f"{path}.{key}")
-            if found:
-                return found
+            steps = _non_finite_steps(item)
+            if steps is not None:
+                return [str(key), *steps]
     return None
+
+
+# What a non-finite float looks like once encoded, on each wire. msgspec's JSON writes NaN and
+# ±infinity as `null`; its MessagePack writes every float as a float64 (0xCB and 8 big-endian
+# bytes), whose exponent is all ones for NaN and ±infinity, so its first byte is 0x7F or 0xFF.
+# Bytes without any of these hold no non-finite float: the check is exact when it passes. When
+# it does not (a `None` field, a string that says "null", a large finite float, binary data),
+# the walk decides and names the path.
+_NON_FINITE_MARKS: dict[str, tuple[bytes, ...]] = {
+    "json": (b"null",),
+    "msgpack": (b"\xcb\x7f", b"\xcb\xff"),
+}
 
 
 class Codec:
@@ -78,6 +111,7 @@ class Codec:
         self._json_encoder = msgspec.json.Encoder()
         self._msgpack_encoder = msgspec.msgpack.Encoder()
         self._encode = (self._json_encoder if wire == "json" else self._msgpack_encoder).encode
+        self._non_finite_marks = _NON_FINITE_MARKS[wire]
         self._decoders: dict[tuple[str, Any], Any] = {}
         for wire_type in (AnyMessage, SetPoseRequest, Odometry):
             self._decoders[(JSON, wire_type)] = msgspec.json.Decoder(wire_type)
@@ -89,10 +123,21 @@ class Codec:
         Raises:
             NonFiniteError: some float in the message is NaN or infinite.
         """
+        try:
+            data = self._encode(message)
+        except Exception:
+            self._refuse_non_finite(message)  # as before: a NaN is named before anything else
+            raise
+        # A search of the bytes (C speed) instead of a walk of every field in Python.
+        if any(mark in data for mark in self._non_finite_marks):
+            self._refuse_non_finite(message)
+        return data
+
+    @staticmethod
+    def _refuse_non_finite(message: object) -> None:
         bad = non_finite_path(message)
         if bad is not None:
             raise NonFiniteError(f"{type(message).__name__} has a non-finite number at {bad}")
-        return self._encode(message)
 
     def encode_json(self, obj: object) -> bytes:
         """Any builtin or Struct as JSON (for replies that must be readable whatever the wire)."""

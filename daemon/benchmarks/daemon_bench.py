@@ -6,7 +6,10 @@ driver, and a Zenoh subscriber on loopback, then prints:
 
   * latency: from the moment the fake wrote the last byte of a revolution to the pty to the
     arrival of the pose computed from it at the subscriber (median, p99, max);
-  * the daemon's CPU share of one core (utime + stime from /proc/PID/stat over the window);
+  * the daemon's CPU share of one core (utime + stime from /proc/PID/stat over the window), and
+    that of each of its threads (/proc/PID/task/*/stat, by OS thread name: the reader and the
+    worker name theirs, `main` is the process's first thread, the rest are Zenoh's and its
+    callbacks');
   * its resident memory (VmRSS from /proc/PID/status, at the end of the window; and VmHWM);
   * drops (scans replaced in the latest-only slot) and the pose error against the simulator's
     truth: the relative motion between the first and the last pose of the window.
@@ -33,6 +36,7 @@ import contextlib
 import itertools
 import json
 import math
+import os
 import statistics
 import subprocess
 import sys
@@ -40,7 +44,7 @@ import tempfile
 import threading
 import time
 from collections import deque
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -81,6 +85,7 @@ class Result:
     pipeline_ms_p99: float
     scan_hz: float = 0.0  # [daemon] scan_hz
     scans_received: int = 0  # `scan` messages at the subscriber in the window
+    thread_cpu_share: dict[str, float] = field(default_factory=dict)  # by OS thread name
 
 
 def main(argv: list[str]) -> int:
@@ -312,9 +317,11 @@ def run_case(
                 start_index = len(arrivals)
                 status0 = statuses[-1] if statuses else None
                 scans_index = len(scan_arrivals)
+            threads0 = thread_cpu_s(proc.pid)
             cpu0, wall0 = cpu_s(proc.pid), time.monotonic()
             time.sleep(seconds)
             cpu1, wall1 = cpu_s(proc.pid), time.monotonic()
+            threads1 = thread_cpu_s(proc.pid)
             rss_mb, hwm_mb = memory_mb(proc.pid)
             time.sleep(1.2)  # one more status
             with lock:
@@ -407,7 +414,38 @@ def run_case(
         pipe_p99_ms,
         scan_hz,
         scans_received,
+        thread_shares(threads0, threads1, wall1 - wall0),
     )
+
+
+def thread_cpu_s(pid: int) -> dict[int, tuple[str, float]]:
+    """Each thread of process `pid`: its id → (name, user + system CPU seconds). The name is
+    the OS one (/proc's comm), `main` for the process's first thread."""
+    tick_s = 1.0 / os.sysconf("SC_CLK_TCK")
+    threads: dict[int, tuple[str, float]] = {}
+    for task in Path(f"/proc/{pid}/task").iterdir():
+        try:
+            stat = (task / "stat").read_text()
+        except OSError:
+            continue  # it ended meanwhile
+        comm = stat[stat.index("(") + 1 : stat.rindex(")")]
+        fields = stat.rsplit(")", 1)[1].split()
+        tid = int(task.name)
+        used_s = (int(fields[11]) + int(fields[12])) * tick_s
+        threads[tid] = ("main" if tid == pid else comm, used_s)
+    return threads
+
+
+def thread_shares(
+    before: dict[int, tuple[str, float]], after: dict[int, tuple[str, float]], wall_s: float
+) -> dict[str, float]:
+    """The share of one core each thread name used between two `thread_cpu_s` readings,
+    threads of one name summed (a thread started meanwhile counts from 0), largest first."""
+    shares: dict[str, float] = {}
+    for tid, (name, cpu1_s) in after.items():
+        cpu0_s = before[tid][1] if tid in before else 0.0
+        shares[name] = shares.get(name, 0.0) + (cpu1_s - cpu0_s) / wall_s
+    return dict(sorted(shares.items(), key=lambda item: -item[1]))
 
 
 def _percentile(values: list[float], q: float) -> float:
@@ -437,6 +475,7 @@ def print_result(r: Result, *, as_json: bool) -> None:
             "max": round(max(r.latency_ms), 3) if r.latency_ms else None,
         },
         "cpu_percent_of_one_core": round(100.0 * r.cpu_share, 1),
+        "thread_cpu_percent": {k: round(100.0 * v, 1) for k, v in r.thread_cpu_share.items()},
         "rss_mb": round(r.rss_mb, 1),
         "peak_rss_mb": round(r.hwm_mb, 1),
         "scans": r.scans,
@@ -477,6 +516,10 @@ def print_result(r: Result, *, as_json: bool) -> None:
         f"  daemon CPU {figures['cpu_percent_of_one_core']} % of one core, "
         f"RSS {figures['rss_mb']} MB (peak {figures['peak_rss_mb']} MB)"
     )
+    threads = figures["thread_cpu_percent"]
+    assert isinstance(threads, dict)
+    shown = ", ".join(f"{name} {share}" for name, share in threads.items() if share >= 0.1)
+    print(f"  per thread, % of one core: {shown or '-'}")
     print(
         f"  inside the daemon (scan handed over → pose sent): median {r.pipeline_ms_median} ms, "
         f"p99 {r.pipeline_ms_p99} ms; estimator alone: median {r.estimator_ms_median} ms"
