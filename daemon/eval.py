@@ -181,6 +181,17 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
+def _times(ms: Any) -> dict[str, float]:
+    """Median, p99 and mean of per-scan times (ms)."""
+    import numpy as np
+
+    return {
+        "median": round(float(np.median(ms)), 4),
+        "p99": round(float(np.percentile(ms, 99)), 4),
+        "mean": round(float(np.mean(ms)), 4),
+    }
+
+
 def _score(args: argparse.Namespace, run_: _Replayed, poses: Any, relations: Any) -> dict[str, Any]:
     """The figures of a replay (`eval --json`'s object): time per scan, counts, and with
     `relations` the relations metric of `poses` and of the log's own wheel odometry."""
@@ -190,6 +201,7 @@ def _score(args: argparse.Namespace, run_: _Replayed, poses: Any, relations: Any
 
     stamps_a = np.array(run_.stamps)
     times_ms = np.array(run_.times_s) * 1e3
+    cpu_ms = np.array(run_.cpu_s) * 1e3
 
     def block(s: RelationScore) -> dict[str, Any]:
         return {
@@ -212,11 +224,8 @@ def _score(args: argparse.Namespace, run_: _Replayed, poses: Any, relations: Any
         "updated": run_.updated,
         "fused": run_.fused,
         "lidar_rejected": run_.rejected,
-        "time_ms": {
-            "median": round(float(np.median(times_ms)), 4),
-            "p99": round(float(np.percentile(times_ms, 99)), 4),
-            "mean": round(float(np.mean(times_ms)), 4),
-        },
+        "time_ms": _times(times_ms),
+        "cpu_ms": _times(cpu_ms),
     }
     if relations is not None:
         local, every, missing = score(stamps_a, poses, relations)
@@ -240,6 +249,7 @@ class _Replayed:
     poses: list[tuple[float, float, float]] = dataclasses.field(default_factory=list)
     odom_laser: list[tuple[float, float, float]] = dataclasses.field(default_factory=list)
     times_s: list[float] = dataclasses.field(default_factory=list)
+    cpu_s: list[float] = dataclasses.field(default_factory=list)  # the same, thread CPU time
     updated: int = 0
     fused: int = 0
     rejected: int = 0
@@ -265,10 +275,13 @@ def _replay(args: argparse.Namespace, estimator: Any, recorder: Any, mcap: Any) 
         for item in log:
             # Estimator's own time per scan, all of it (update and the work it leaves for
             # later), not the log parsing.
-            t0 = time.perf_counter()
+            # (By the thread's CPU time too: on a shared machine the wall clock's tail is
+            # other processes' time slices.)
+            t0, c0 = time.perf_counter(), time.thread_time()
             estimate = estimator.update(item.scan, item.track)
             estimator.finish()
             out.times_s.append(time.perf_counter() - t0)
+            out.cpu_s.append(time.thread_time() - c0)
             if recorder is not None:
                 recorder.observe(estimate)
             out.updated += estimate.updated
@@ -361,7 +374,8 @@ def _table(r: dict[str, Any]) -> str:
         f"{timing}  scans={r['scans']} (updated {r['updated']}, fused {r['fused']}, "
         f"lidar rejected {r['lidar_rejected']})",
         f"estimator time per scan: median {r['time_ms']['median']:.3f} ms, "
-        f"p99 {r['time_ms']['p99']:.3f} ms",
+        f"p99 {r['time_ms']['p99']:.3f} ms (CPU time: median {r['cpu_ms']['median']:.3f} ms, "
+        f"p99 {r['cpu_ms']['p99']:.3f} ms)",
         f"{'relations':<22}{'n':>6}  {'trans (m) mean ± std':>22}  {'rot (deg) mean ± std':>22}",
     ]
     if "local" not in r:

@@ -85,6 +85,11 @@ class TestEvalOnSimulatedLog:
         assert local["trans_m"]["mean"] < 0.02
         assert local["rot_deg"]["mean"] < 0.3
         assert set(r["time_ms"]) >= {"median", "p99"}  # type: ignore[arg-type]
+        # The thread's CPU time per scan: positive, and (one thread) not above the wall clock's
+        # beyond the two clocks' granularity.
+        cpu, wall = r["cpu_ms"], r["time_ms"]
+        assert 0.0 < cpu["median"] <= wall["median"] + 0.05  # type: ignore[index]
+        assert cpu["p99"] <= wall["p99"] + 0.05  # type: ignore[index]
         assert len(out.read_text().splitlines()) == 151  # header + one line per scan
 
     def test_odometry_prior_is_used_when_asked(self, tmp_path: Path) -> None:
