@@ -55,13 +55,12 @@ def encode_values(values: npt.ArrayLike, width: int) -> bytes:
 
 
 def decode_values(chars: U8Array | bytes, width: int) -> IntArray:
-    """Inverse of `encode_values` (the length must be a multiple of `width`)."""
+    """Inverse of `encode_values` (the length must be a multiple of `width`; every character a
+    SCIP one, 0x30..0x6F, as every decoded payload's are). Each character's 6 bits lie apart,
+    so `(c0 << 12) | (c1 << 6) | c2` is `c0·4096 + c1·64 + c2`: one matrix product."""
     a = np.frombuffer(chars, np.uint8) if isinstance(chars, bytes) else chars
-    c = (a.astype(np.int64) - 0x30).reshape(-1, width)
-    out = np.zeros(c.shape[0], np.int64)
-    for col in range(width):
-        out = (out << 6) | c[:, col]
-    return out
+    values: IntArray = np.matmul((a - np.uint8(0x30)).reshape(-1, width), _weights(width))
+    return values
 
 
 @functools.lru_cache(maxsize=8)
@@ -69,14 +68,6 @@ def _weights(width: int) -> IntArray:
     weights = np.left_shift(1, 6 * np.arange(width - 1, -1, -1, dtype=np.int64))
     weights.flags.writeable = False
     return weights
-
-
-def _decode_checked(chars: U8Array, width: int) -> IntArray:
-    """`decode_values` of characters known to be SCIP ones (0x30..0x6F, as every decoded
-    payload's are): with each character's 6 bits apart, `(c0 << 12) | (c1 << 6) | c2` is
-    `c0·4096 + c1·64 + c2`, one matrix product instead of a shift and an OR per column."""
-    values: IntArray = np.matmul((chars - np.uint8(0x30)).reshape(-1, width), _weights(width))
-    return values
 
 
 def _decode_timestamp(chars: bytes) -> int:
@@ -311,7 +302,7 @@ class ScipDecoder:
             self.stats.rejected += 1
             return None
         payload, char_ok, bad_lines = decoded
-        ranges_mm = _decode_checked(payload[4:], width)
+        ranges_mm = decode_values(payload[4:], width)
         if char_ok is None:  # undamaged
             good = np.ones(expected, bool)
         else:
@@ -463,11 +454,6 @@ def _decode_lines(body: bytes, n_chars: int) -> tuple[U8Array, BoolArray | None,
     line_ok = _lines_ok(text, starts, ends)
     obs_len = ends - starts
     n_obs, n_exp = obs_len.shape[0], exp_len.shape[0]
-    if n_obs == n_exp and np.array_equal(obs_len, exp_len) and bool(line_ok.all()):
-        keep = np.ones(text.shape[0], bool)  # the usual case: an undamaged reply
-        keep[ends] = False
-        keep[ends - 1] = False
-        return text[keep], None, 0
     m = min(n_obs, n_exp)
     same = obs_len[:m] == exp_len[:m]
     n_front = m if bool(same.all()) else int(np.argmin(same))
@@ -484,8 +470,11 @@ def _decode_lines(body: bytes, n_chars: int) -> tuple[U8Array, BoolArray | None,
     payload = np.full(4 + n_chars, 0x30, np.uint8)
     char_ok = np.zeros(4 + n_chars, bool)
     payload[dst] = text[src]
+    lost = n_exp - int(exp_idx.shape[0])
+    if lost == 0:
+        return payload, None, 0  # every line placed and good (what `_clean_payload` takes)
     char_ok[dst] = True
-    return payload, char_ok, n_exp - int(exp_idx.shape[0])
+    return payload, char_ok, lost
 
 
 # ---------------------------------------------------------------- device-side command parsing

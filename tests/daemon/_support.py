@@ -19,7 +19,7 @@ from typing import Any
 import zenoh
 from support import CODEC, ROOT, DaemonProcess, client_session, free_port, poll, query
 
-from drivers.fake import SimDevice
+from drivers.fake import SimDevice, make_fake
 from drivers.sim import SimScan
 from protocol import Message, Pose
 
@@ -32,6 +32,7 @@ __all__ = [
     "LiveDaemon",
     "client_session",
     "daemon_config",
+    "fake_rig",
     "live_daemon",
     "poll",
     "query",
@@ -111,6 +112,20 @@ def live_daemon(
         client.close()
         rc = daemon.stop()
         assert rc == 0, daemon.logs()[-3000:]
+
+
+@contextmanager
+def fake_rig(tmp: Path, robot: str, *, history: int = 600, **live: Any) -> Iterator[FakeRig]:
+    """`live_daemon` (with its options `live`) on a fake RPLIDAR at `tmp/lidar` that keeps its
+    last `history` revolutions (for `scan_of`)."""
+    link = tmp / "lidar"
+    fake = make_fake("rplidar", link=link, history=history)
+    fake.start()
+    try:
+        with live_daemon(tmp, robot, lidar=str(link), **live) as d:
+            yield FakeRig(fake, d.daemon, d.endpoint, d.client, d.collector)
+    finally:
+        fake.stop()
 
 
 def daemon_config(

@@ -20,7 +20,7 @@ from _support import (
     FakeRig,
     client_session,
     daemon_config,
-    live_daemon,
+    fake_rig,
     poll,
     query,
     scan_of,
@@ -30,7 +30,6 @@ from _support import (
 from support import free_port
 
 from daemon.service import SET_POSE_REPLY_S
-from drivers.fake import make_fake
 from estimator.types import Pose2
 from protocol import Corners, ErrorReply, Pose, SetPoseReply, Status, robot_keys
 
@@ -43,14 +42,8 @@ Rig = FakeRig
 @pytest.fixture(scope="module")
 def rig(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Rig]:
     tmp = tmp_path_factory.mktemp("e2e")
-    link = tmp / "lidar"
-    fake = make_fake("rplidar", link=link, history=600)
-    fake.start()
-    try:
-        with live_daemon(tmp, "r1", lidar=str(link), extra="[daemon]\npoints_hz = 2.0") as live:
-            yield Rig(fake, live.daemon, live.endpoint, live.client, live.collector)
-    finally:
-        fake.stop()
+    with fake_rig(tmp, "r1", extra="[daemon]\npoints_hz = 2.0") as rig:
+        yield rig
 
 
 def as_pose2(pose: Pose) -> Pose2:

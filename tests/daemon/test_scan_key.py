@@ -21,13 +21,13 @@ from _support import (
     FakeRig,
     client_session,
     daemon_config,
-    live_daemon,
+    fake_rig,
     poll,
 )
 from support import free_port
 
 from daemon.config import ConfigError, parse_config
-from drivers.fake import SimDevice, make_fake
+from drivers.fake import SimDevice
 from drivers.sim import SimScan
 from protocol import Pose, robot_keys
 from protocol.messages import Scan
@@ -43,21 +43,15 @@ Rig = FakeRig
 @pytest.fixture(scope="module")
 def rig(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Rig]:
     tmp = tmp_path_factory.mktemp("scan-key")
-    link = tmp / "lidar"
-    fake = make_fake("rplidar", link=link, history=200)
-    fake.start()
-    try:
-        with live_daemon(
-            tmp,
-            ROBOT,
-            lidar=str(link),
-            extra=f"[daemon]\nscan_hz = {SCAN_HZ}",
-            ready=lambda c: c.messages(Scan),
-            timeout_s=30.0,
-        ) as live:
-            yield Rig(fake, live.daemon, live.endpoint, live.client, live.collector)
-    finally:
-        fake.stop()
+    with fake_rig(
+        tmp,
+        ROBOT,
+        history=200,
+        extra=f"[daemon]\nscan_hz = {SCAN_HZ}",
+        ready=lambda c: c.messages(Scan),
+        timeout_s=30.0,
+    ) as rig:
+        yield rig
 
 
 def revolution_of(fake: SimDevice, scan: Scan) -> SimScan:

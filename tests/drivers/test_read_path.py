@@ -142,12 +142,21 @@ class TestScipUndamagedPath:
         assert _same(h._decode_lines(bytes(body), 3243), _general(bytes(body), 3243))
 
     def test_value_decoding_of_scip_characters(self) -> None:
+        """The matrix-product decode is the shift-and-OR of the 6-bit characters."""
+
+        def shift_or(chars: np.ndarray, width: int) -> np.ndarray:
+            c = (chars.astype(np.int64) - 0x30).reshape(-1, width)
+            out = np.zeros(c.shape[0], np.int64)
+            for col in range(width):
+                out = (out << 6) | c[:, col]
+            return out
+
         rng = np.random.default_rng(1)
         for width in (2, 3, 4):
             chars = rng.integers(0x30, 0x70, 999 * width).astype(np.uint8)
-            assert np.array_equal(h._decode_checked(chars, width), h.decode_values(chars, width))
+            assert np.array_equal(h.decode_values(chars, width), shift_or(chars, width))
             stamp = chars[:4]
-            assert h._decode_timestamp(stamp.tobytes()) == int(h.decode_values(stamp, 4)[0])
+            assert h._decode_timestamp(stamp.tobytes()) == int(shift_or(stamp, 4)[0])
 
 
 class TestSmallNumerics:
