@@ -46,15 +46,15 @@ BITS_PER_BYTE = 10  # 8N1
 # lost; express angles carry per-sample compensation offsets (up to ~8°), so only a whole lost
 # capsule shows there
 LOST_GAP_STEPS = {"standard": 1.75, "express": 16.0, "dense": 1.75}
+RUN_MAX_SAMPLES = 32  # the longest misaligned run whose way back is recognised as such
 
 
 class SampleCounter:
     """Numbers the samples of a fixed-rate stream, counting those an angle gap shows lost.
 
     Args:
-        gap_steps: a step between two samples' angles this many times the median step, with
-            normal steps before and after it, is a gap of round(step / median) − 1 lost
-            samples (beyond one revolution: unseen).
+        gap_steps: a step between two samples' angles over this many times the median step is
+            abnormal; where it is a loss and how many samples it lost, `lost_samples` says.
     """
 
     def __init__(self, gap_steps: float) -> None:
@@ -79,19 +79,62 @@ class SampleCounter:
         if self._last_deg is None:
             advance[0] = 0.0
         if typical > 0.0:
-            normal = step <= self.gap_steps * typical
-            # a gap only between normal steps: a garbled angle (standard nodes have no
-            # checksum) or a misaligned run steps out and back at random, and must not count
-            # as lost samples; a gap at either end of a read is not counted (rare)
-            gaps = ~normal
-            gaps[1:-1] &= normal[:-2] & normal[2:]
-            gaps[0] = gaps[-1] = False
-            advance[gaps] = np.maximum(np.round(step[gaps] / typical), 1.0)
-            self.lost += int((advance[gaps] - 1.0).sum())
+            for j, lost in lost_samples(angle_deg, prev[0], step, typical, self.gap_steps).items():
+                advance[j] += lost
+                self.lost += int(lost)
         numbers = self.count + np.cumsum(advance) - (0.0 if self._last_deg is None else 1.0)
         self.count = int(numbers[-1]) + 1
         self._last_deg = float(angle_deg[-1])
         return np.asarray(numbers, np.float64)
+
+
+def lost_samples(
+    angle_deg: FloatArray,
+    before_deg: float,
+    step_deg: FloatArray,
+    typical_deg: float,
+    gap_steps: float,
+) -> dict[int, float]:
+    """The samples lost before each sample of one read, where any were (index → count).
+
+    Args:
+        angle_deg: the read's consecutive sample angles; `before_deg` the one before them.
+        step_deg: each sample's step from the one before, mod 360°.
+        typical_deg: the usual step; a step over `gap_steps` times it is abnormal.
+    """
+    n = angle_deg.shape[0]
+    normal = step_deg <= gap_steps * typical_deg
+    # A gap only between normal steps: a garbled angle (standard nodes have no checksum)
+    # steps out and back at random, and must not count as lost samples; a gap at either end
+    # of a read is not counted (rare), nor one of half a revolution or more (a step back:
+    # bytes lost in the middle of a read are a few frames).
+    abnormal = np.flatnonzero(~normal).tolist()  # usually none
+    gaps = {j for j in abnormal if 0 < j < n - 1 and normal[j - 1] and normal[j + 1]}
+    # A misaligned run of several samples can look normal inside (281°, then 48.9°, 49.9°,
+    # 49.5°, 50.3°, then 289°): its way out and its way back can both pass that test. Counted,
+    # they put the device time a revolution ahead (a scan spanning 0.2 s, stamped a
+    # revolution early). A gap that lands where the track from before a recent way out would
+    # be by now, or a few samples on (the bytes the decoder skipped to find its frames
+    # again), is such a way back: the run's steps do not count, only the samples the way
+    # back lands ahead.
+    tol_deg = gap_steps * typical_deg
+    lost_at: dict[int, float] = {}
+    for j in [j for j in abnormal if 0 < j < n - 1 and normal[j + 1]]:  # back on a track?
+        # ways out: abnormal steps from a sample reached by a normal one (or the last read's)
+        outs = [k for k in abnormal if j - RUN_MAX_SAMPLES <= k < j and (k == 0 or normal[k - 1])]
+        for k in reversed(outs):
+            from_deg = angle_deg[k - 1] if k > 0 else before_deg
+            ahead_deg = (angle_deg[j] - from_deg - (j - k + 1) * typical_deg + tol_deg) % 360.0
+            ahead_deg -= tol_deg
+            if ahead_deg <= RUN_MAX_SAMPLES * typical_deg:
+                gaps -= {g for g in gaps if k <= g <= j}
+                lost_at = {g: v for g, v in lost_at.items() if g < k}
+                lost_at[j] = max(0.0, round(ahead_deg / typical_deg))
+                break
+    for j in gaps:
+        if step_deg[j] < 180.0:
+            lost_at[j] = max(round(step_deg[j] / typical_deg), 1.0) - 1.0
+    return lost_at
 
 
 class RplidarDriver(BaseDriver):

@@ -151,6 +151,27 @@ class TestFaults:
         assert kept > 0 and wrong <= 2e-3 * kept, (wrong, kept)
         assert stats.bad_checksum >= 20  # bad lines, counted one by one
 
+    def test_rplidar_stamps_hold_through_corrupted_bytes(self) -> None:
+        """At 1 % corrupted bytes RPLIDAR standard nodes (no checksum) come garbled, in runs
+        when the decoder loses its frames; a revolution splits where a start flag is forged
+        and two merge where one is lost. But a scan's beam times span what its beams took, no
+        more, and every stamp comes after the last. (Runs counted as lost samples once put the
+        device time a revolution ahead: a scan of one revolution's beams spanning two
+        revolutions' time, its stamp a revolution early, its successor's equal to it — 2 to 4
+        scans a minute.)"""
+        with make_fake("rplidar", time_scale=4.0) as dev, make_driver("rplidar", dev.path) as drv:
+            clean = read_scans(drv, 5)
+            dev.faults = Faults(corrupt_prob=0.01, seed=7)
+            scans = read_scans(drv, 400, timeout_s=30.0)  # 40 s of the device's time
+        period_s = float(np.median(np.diff([s.stamp_ns for s in clean]))) / 1e9
+        beam_s = period_s / float(np.median([len(s) for s in clean]))
+        spans = np.array([s.time_offsets_s[-1] / (len(s) * beam_s) for s in scans])  # type: ignore[index]
+        # (beams lost on the line lengthen a scan's time per beam: a third of them, not 1 %)
+        assert spans.max() < 1.5, spans.max()
+        steps_s = np.diff([s.stamp_ns for s in scans]) / 1e9
+        # a fragment of a split revolution starts a few beams after the one before it
+        assert steps_s.min() > 0.005 * period_s, steps_s.min() / period_s
+
     def test_stall_raises_device_timeout_and_reads_stay_short(self) -> None:
         """A silent device: each read returns within ~the timeout, then DeviceTimeout."""
         with (

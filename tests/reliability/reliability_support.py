@@ -203,17 +203,31 @@ def gaps_s(poses: list[Received]) -> list[float]:
 V_MAX_MPS = 1.2  # the default trajectory's top speed (drivers.sim.trajectory)
 
 
-def silent_jumps(poses: list[Received]) -> list[tuple[Pose, Pose]]:
-    """Consecutive poses further apart than the robot can move, without a discontinuity flag."""
+def silent_jumps(poses: list[Received]) -> list[str]:
+    """Consecutive poses further apart than the robot can move, without a discontinuity flag,
+    each said in a line that shows both poses (a failure must say what jumped, and from what)."""
     jumps = []
     for a, b in itertools.pairwise(poses):
         pa, pb = a.message, b.message
         assert isinstance(pa, Pose) and isinstance(pb, Pose)
         dt_s = max(0.0, (pb.stamp_ns - pa.stamp_ns) / 1e9)
         reach_m = 1.5 * V_MAX_MPS * dt_s + 0.15
-        if not pb.discontinuity and math.dist((pa.x, pa.y), (pb.x, pb.y)) > reach_m:
-            jumps.append((pa, pb))
+        moved_m = math.dist((pa.x, pa.y), (pb.x, pb.y))
+        if not pb.discontinuity and moved_m > reach_m:
+            jumps.append(
+                f"{_said(pa)} -> {_said(pb)}: {moved_m:.3f} m in {dt_s:.3f} s "
+                f"(stamps {pb.stamp_ns - pa.stamp_ns} ns apart; received "
+                f"{b.t_s - a.t_s:.3f} s apart)"
+            )
     return jumps
+
+
+def _said(p: Pose) -> str:
+    flags = [f for f in ("degenerate", "updated", "discontinuity") if getattr(p, f)]
+    return (
+        f"seq {p.seq} (scan {p.scan_seq}, {p.source}, {'+'.join(flags) or '-'}, "
+        f"x {p.x:.3f} y {p.y:.3f} θ {math.degrees(p.theta):.2f}°)"
+    )
 
 
 # --- the daemon on a fake device, and the figures the tests record (used by conftest and tests)
