@@ -26,6 +26,22 @@ def pytest_sessionstart(session: pytest.Session) -> None:
     kernels.warm_up()
 
 
+@pytest.fixture(scope="session", autouse=True)
+def _processes_started_by_tests_run_numpy_kernels() -> None:
+    """The processes the tests start (daemons, `lidarloc eval`, …) run the numpy kernels, unless
+    a test asks for the shipped ones (support.SHIPPED_KERNELS: the unit in its sandbox, the
+    start-up benchmark, the end-to-end stream) or the caller chose. Importing numba and loading
+    the compiled kernels costs a process about 1.1 s of CPU, and the suite starts over a
+    hundred: the daemon tests take a third less CPU. The two implementations agree to 1e-9
+    (tests/estimator/test_kernels.py), and the processes that run the tests, where the
+    estimator and tracking tests are, keep the compiled ones: each made its choice when it
+    imported the kernels (`pytest_sessionstart`), before this runs. (A fixture, not a hook:
+    xdist's workers start from the controller's environment, and must not inherit it.)"""
+    from estimator import kernels
+
+    os.environ.setdefault(kernels.ENV, "numpy")
+
+
 def shared_data_dir() -> Path | None:
     """The shared benchmark logs: $LIDARLOC_DATA, else ../shared/data beside the checkout."""
     env = os.environ.get("LIDARLOC_DATA")

@@ -10,7 +10,7 @@ import shutil
 import subprocess
 import threading
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Mapping
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
@@ -96,11 +96,14 @@ def live_daemon(
     extra: str = "",
     ready: Callable[[Collector], object] | None = None,
     timeout_s: float = 20.0,
+    env: Mapping[str, str] | None = None,
 ) -> Iterator[LiveDaemon]:
-    """A daemon on the RPLIDAR at `lidar` (else the embedded sim) with `extra` configuration,
-    yielded once `ready(collector)` (default: a pose arrived); it must exit 0 when stopped."""
+    """A daemon on the RPLIDAR at `lidar` (else the embedded sim) with `extra` configuration
+    and `env` over the test's environment, yielded once `ready(collector)` (default: a pose
+    arrived); it must exit 0 when stopped."""
     port = free_port()
-    daemon = DaemonProcess(tmp, robot, daemon_config(robot, port, port=lidar, extra=extra))
+    config = daemon_config(robot, port, port=lidar, extra=extra)
+    daemon = DaemonProcess(tmp, robot, config, env)
     endpoint = f"tcp/127.0.0.1:{port}"
     client = client_session(endpoint)
     collector = Collector(client, f"robots/{robot}/lidarloc/**")

@@ -5,12 +5,18 @@ from __future__ import annotations
 import json
 
 import pytest
+from support import SHIPPED_KERNELS
 
 from daemon.benchmarks.process import DAEMON_UP_S
 from daemon.benchmarks.startup_bench import main
 
 
-def test_prints_the_two_times_of_each_start(capsys: pytest.CaptureFixture[str]) -> None:
+def test_prints_the_two_times_of_each_start(
+    capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # The start as shipped: loading the compiled kernels is part of it.
+    for name, value in SHIPPED_KERNELS.items():
+        monkeypatch.setenv(name, value)
     assert main(["--runs", "2", "--json"]) == 0
     figures = json.loads(capsys.readouterr().out)
     assert figures["runs"] == 2

@@ -9,7 +9,9 @@ from __future__ import annotations
 import itertools
 import math
 import os
+import re
 import time
+from collections import Counter
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -27,7 +29,7 @@ from _support import (
     zenoh_cli,
     zenoh_cli_get,
 )
-from support import free_port
+from support import SHIPPED_KERNELS, free_port
 
 from daemon.service import SET_POSE_REPLY_S
 from estimator.types import Pose2
@@ -42,7 +44,8 @@ Rig = FakeRig
 @pytest.fixture(scope="module")
 def rig(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Rig]:
     tmp = tmp_path_factory.mktemp("e2e")
-    with fake_rig(tmp, "r1", extra="[daemon]\npoints_hz = 2.0") as rig:
+    # The daemon as shipped, compiled kernels included (the other tests' run the numpy ones).
+    with fake_rig(tmp, "r1", extra="[daemon]\npoints_hz = 2.0", env=SHIPPED_KERNELS) as rig:
         yield rig
 
 
@@ -211,7 +214,7 @@ class TestDevice:
         """Unplugged: status says no_device within 1 s. Replugged: poses resume, flagged; the
         reconnects leak neither file descriptors nor threads."""
         pid = rig.daemon.proc.pid
-        fds_before, threads_before = open_fds(pid), thread_count(pid)
+        fds_before, threads_before = open_fds(pid), threads(pid)
         rig.fake.unplug()
         unplugged = time.monotonic()
         no_device = poll(
@@ -241,7 +244,9 @@ class TestDevice:
         ((_, status),) = query(rig.client, KEYS.status)
         assert status.counters.device_opens >= 2
         assert open_fds(pid) == fds_before
-        assert thread_count(pid) == threads_before
+        # No thread more than before (one may have ended: the kernels' loader, which can
+        # outlive the first pose while it loads the rest).
+        assert not Counter(threads(pid)) - Counter(threads_before), threads(pid)
 
 
 def test_set_pose_without_scans_is_answered_within_the_bound(tmp_path: Path) -> None:
@@ -273,5 +278,15 @@ def open_fds(pid: int) -> int:
     return len(os.listdir(f"/proc/{pid}/fd"))
 
 
-def thread_count(pid: int) -> int:
-    return len(os.listdir(f"/proc/{pid}/task"))
+# Zenoh's runtime pools (acc-N, app-N, net-N, rx-N, tx-N) grow with the links clients open and
+# shrink when idle threads time out, on their own schedule: not the daemon's threads to count.
+ZENOH_POOL_THREAD = re.compile(r"(acc|app|net|rx|tx)-\d+")
+
+
+def threads(pid: int) -> list[str]:
+    """The OS names of the process's threads less Zenoh's runtime pools, sorted: the reader,
+    the worker, the main thread and whatever Python or the libraries start (a reconnect that
+    leaks shows here)."""
+    task = Path(f"/proc/{pid}/task")
+    names = [(task / tid / "comm").read_text().strip() for tid in os.listdir(task)]
+    return sorted(name for name in names if not ZENOH_POOL_THREAD.fullmatch(name))

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import zenoh
 from deploy_support import DEPLOY
-from support import DaemonProcess
+from support import SHIPPED_KERNELS, DaemonProcess
 
 CHECKOUT = DEPLOY.parent
 # The environment lidarloc.service gives the daemon.
@@ -20,6 +20,7 @@ UNIT_ENV = {
     "PYTHONFAULTHANDLER": "1",
     "PYTHONDONTWRITEBYTECODE": "1",
     "OPENBLAS_NUM_THREADS": "1",
+    **SHIPPED_KERNELS,  # the unit sets none: the compiled kernels, in their W^X-relaxed sandbox
 }
 
 

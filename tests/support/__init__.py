@@ -6,7 +6,7 @@ conftest. One concept per module:
 
     ports.py        free_port
     polling.py      poll
-    daemon.py       DaemonProcess (`python -m daemon run --config FILE`), ROOT
+    daemon.py       DaemonProcess (`python -m daemon run --config FILE`), ROOT, SHIPPED_KERNELS
     zenoh_client.py client_session, query, CODEC
     stats.py        percentile
     cli.py          cli_in_process (`lidarloc ARGS` in this process)
@@ -15,7 +15,7 @@ conftest. One concept per module:
 from __future__ import annotations
 
 from support.cli import cli_in_process
-from support.daemon import ROOT, DaemonProcess
+from support.daemon import ROOT, SHIPPED_KERNELS, DaemonProcess
 from support.polling import poll
 from support.ports import free_port
 from support.stats import percentile
@@ -24,6 +24,7 @@ from support.zenoh_client import CODEC, client_session, query
 __all__ = [
     "CODEC",
     "ROOT",
+    "SHIPPED_KERNELS",
     "DaemonProcess",
     "cli_in_process",
     "client_session",

@@ -19,6 +19,9 @@ ROOT = Path(__file__).resolve().parents[2]
 
 # Variables a test's daemon must not inherit from the test's own environment.
 SCRUBBED_ENV = ("NOTIFY_SOCKET", "WATCHDOG_USEC", "WATCHDOG_PID", "LIDARLOC_TEST_HOOKS")
+# The kernels a daemon runs as shipped (compiled when numba imports): for the tests that are
+# about the product as installed. The others' processes run the numpy kernels (tests/conftest.py).
+SHIPPED_KERNELS = {"LIDARLOC_KERNELS": "auto"}
 
 
 class DaemonProcess:
