@@ -12,6 +12,7 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 
 from drivers.assembly import SweepAssembler
 from drivers.base import BaseDriver
@@ -284,20 +285,11 @@ class RplidarDriver(BaseDriver):
         self._pending = []
         batches = [f for f in frames if isinstance(f, Measurements) and len(f)]
         scans: list[Scan] = []
-        if len(batches) == 1:  # the usual read: its arrays as they are, not copies of them
-            (batch,) = batches
-            angle, distance_mm, quality, start = (
-                batch.angle_deg,
-                batch.distance_mm,
-                batch.quality,
-                batch.start,
-            )
-        elif batches:
-            angle = np.concatenate([b.angle_deg for b in batches])
-            distance_mm = np.concatenate([b.distance_mm for b in batches])
-            quality = np.concatenate([b.quality for b in batches])
-            start = np.concatenate([b.start for b in batches])
         if batches:
+            angle = _joined([b.angle_deg for b in batches])
+            distance_mm = _joined([b.distance_mm for b in batches])
+            quality = _joined([b.quality for b in batches])
+            start = _joined([b.start for b in batches])
             sample_s = self._assembler.sample_period_s or LEGACY_SAMPLE_US * 1e-6
             device_s = self._counter.number(angle) * sample_s
             # the last sample received: a held capsule's, after those returned
@@ -317,3 +309,8 @@ class RplidarDriver(BaseDriver):
 
     def _decoder_stats(self) -> FrameStats:
         return self._decoder.stats
+
+
+def _joined(arrays: list[npt.NDArray[Any]]) -> npt.NDArray[Any]:
+    """The read's batches of one field end to end; the usual single batch as it is, uncopied."""
+    return arrays[0] if len(arrays) == 1 else np.concatenate(arrays)

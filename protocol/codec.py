@@ -9,6 +9,7 @@ MessagePack would carry them), either of which breaks a subscriber, so they are 
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable
 from typing import Any, Literal, TypeVar
 
 import msgspec
@@ -56,31 +57,19 @@ def _non_finite_steps(obj: object) -> list[str | int] | None:
     infinity, outermost first (None: every number is finite)."""
     if isinstance(obj, float):
         return None if math.isfinite(obj) else []
-    steps: list[str | int] | None = None
+    children: Iterable[tuple[str | int, object]]
     if isinstance(obj, msgspec.Struct):
-        for name in obj.__struct_fields__:
-            value = getattr(obj, name)
-            if isinstance(value, float):
-                if not math.isfinite(value):
-                    return [name]
-            elif isinstance(value, msgspec.Struct | list | tuple | dict):
-                steps = _non_finite_steps(value)
-                if steps is not None:
-                    return [name, *steps]
+        children = ((name, getattr(obj, name)) for name in obj.__struct_fields__)
     elif isinstance(obj, list | tuple):
-        for i, item in enumerate(obj):
-            if isinstance(item, float):
-                if not math.isfinite(item):
-                    return [i]
-            elif isinstance(item, msgspec.Struct | list | tuple | dict):
-                steps = _non_finite_steps(item)
-                if steps is not None:
-                    return [i, *steps]
+        children = enumerate(obj)
     elif isinstance(obj, dict):
-        for key, item in obj.items():
-            steps = _non_finite_steps(item)
-            if steps is not None:
-                return [str(key), *steps]
+        children = ((str(key), item) for key, item in obj.items())
+    else:
+        return None
+    for step, child in children:
+        steps = _non_finite_steps(child)
+        if steps is not None:
+            return [step, *steps]
     return None
 
 
