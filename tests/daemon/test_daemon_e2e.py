@@ -199,12 +199,19 @@ class TestSetPose:
     )
     def test_bad_payload_gets_an_error_and_changes_nothing(self, rig: Rig, payload: bytes) -> None:
         """A bad set_pose request gets one error reply and the pose stream does not jump."""
-        before = rig.collector.messages(Pose)[-1]
+        # The daemon's pose now, asked (the last one the subscriber holds may still be from
+        # before the previous test's set_pose: its reply comes once the pose is in effect, not
+        # once every subscriber has it), and only the poses after it.
+        ((ok, before),) = query(rig.client, KEYS.pose)
+        assert ok and isinstance(before, Pose)
         ((ok, reply),) = query(rig.client, KEYS.set_pose, payload)
         assert not ok and isinstance(reply, ErrorReply) and reply.error
-        since = time.monotonic()
-        poll(lambda: len(rig.collector.messages(Pose, since)) >= 3, timeout_s=5.0)
-        after = rig.collector.messages(Pose, since)
+
+        def newer() -> list[Pose]:
+            return [p for p in rig.collector.messages(Pose) if p.seq > before.seq]
+
+        poll(lambda: len(newer()) >= 3, timeout_s=5.0)
+        after = newer()
         assert not any(p.discontinuity for p in after)
         assert math.dist((after[0].x, after[0].y), (before.x, before.y)) < 1.0
 
