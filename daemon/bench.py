@@ -21,6 +21,7 @@ BENCHMARKS: dict[str, str] = {
     "localise": "localise_bench:main",
     "startup": "startup_bench:main",
     "scan-message": "scan_message_bench:main",
+    "reference": "reference_bench:main",
 }
 
 

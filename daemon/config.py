@@ -115,7 +115,8 @@ class OdometryConfig(_Section, frozen=True, kw_only=True):
     usable sample for `stale_s` makes status say stale. Samples stamped further than
     `max_clock_offset_s` from this host's clock cannot be aligned with the scans and are
     dropped (a base without a synchronised clock). The σ figures are the odometry's noise
-    (`estimator.OdometryNoise`): per metre travelled, per radian turned, and floors.
+    (`estimator.OdometryNoise`): per metre travelled, per radian turned, across the path per
+    metre, and floors.
     """
 
     source: Literal["auto", "none", "zenoh"] = "auto"
@@ -128,6 +129,7 @@ class OdometryConfig(_Section, frozen=True, kw_only=True):
     sigma_rad_per_rad: NoisePerUnit = 0.1
     sigma_rad_per_m: NoisePerUnit = 0.035
     sigma_m_per_rad: NoisePerUnit = 0.05
+    sigma_across_m_per_m: NoisePerUnit = 0.02
     floor_m: NoiseFloor = 0.01
     floor_rad: NoiseFloor = 0.008726646259971648  # 0.5°
 

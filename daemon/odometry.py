@@ -81,6 +81,7 @@ class OdometryInput:
             sigma_rad_per_rad=config.sigma_rad_per_rad,
             sigma_rad_per_m=config.sigma_rad_per_m,
             sigma_m_per_rad=config.sigma_m_per_rad,
+            sigma_across_m_per_m=config.sigma_across_m_per_m,
             floor_m=config.floor_m,
             floor_rad=config.floor_rad,
         )

@@ -42,6 +42,8 @@ class OdometryNoise:
         sigma_rad_per_rad: heading σ per radian turned (the wheel base's uncertainty).
         sigma_rad_per_m: heading σ per metre travelled (unequal wheel radii, uneven floor).
         sigma_m_per_rad: translation σ per radian turned (a spin in place is not exactly in place).
+        sigma_across_m_per_m: σ across the path per metre travelled (side slip: castors, tyres
+            deforming in a turn); the heading's error accrued on the way adds to it.
         floor_m: translation σ of any increment ...
         floor_rad: ... and rotation σ.
     """
@@ -52,16 +54,40 @@ class OdometryNoise:
     sigma_rad_per_rad: float = 0.1
     sigma_rad_per_m: float = 0.035
     sigma_m_per_rad: float = 0.05
+    sigma_across_m_per_m: float = 0.02
     floor_m: float = 0.01
     floor_rad: float = math.radians(0.5)
 
     def covariance(self, increment: Pose2) -> FloatArray:
-        """3×3 covariance of (x, y, θ) of `increment`, in the increment's start frame."""
-        d = math.hypot(increment.x_m, increment.y_m)
-        a = abs(increment.theta_rad)
-        s_t = self.floor_m + self.sigma_m_per_m * d + self.sigma_m_per_rad * a
-        s_r = self.floor_rad + self.sigma_rad_per_rad * a + self.sigma_rad_per_m * d
-        return np.diag([s_t * s_t, s_t * s_t, s_r * s_r])
+        """3×3 covariance of (x, y, θ) of `increment`, in the increment's start frame.
+
+        A differential drive does not slip sideways: along its path the error is the wheels'
+        scale and slip, across it the heading error accrued on the way (on average half the
+        path's length times it), which is therefore correlated with the final heading's error.
+        Built along the chord, then turned into the start frame.
+        """
+        x, y, a = increment.x_m, increment.y_m, abs(increment.theta_rad)
+        d = math.hypot(x, y)
+        s_along = self.floor_m + self.sigma_m_per_m * d + self.sigma_m_per_rad * a
+        s_across = self.floor_m + self.sigma_across_m_per_m * d + self.sigma_m_per_rad * a
+        s_path = self.sigma_rad_per_rad * a + self.sigma_rad_per_m * d  # accrued on the way
+        lever = 0.5 * d
+        v_path = s_path * s_path
+        v_r = (self.floor_rad + s_path) ** 2
+        v_across = s_across * s_across + lever * lever * v_path
+        c_across_r = lever * v_path
+        if d > 0.0:
+            c, s = x / d, y / d
+        else:
+            c, s = 1.0, 0.0
+        v_along = s_along * s_along
+        return np.array(
+            [
+                [c * c * v_along + s * s * v_across, c * s * (v_along - v_across), -s * c_across_r],
+                [c * s * (v_along - v_across), s * s * v_along + c * c * v_across, c * c_across_r],
+                [-s * c_across_r, c * c_across_r, v_r],
+            ]
+        )
 
 
 @dataclass(frozen=True, slots=True)

@@ -102,6 +102,9 @@ class Solution:
         cov: (3, 3) covariance of `rel`.
         degenerate: some direction was unseen by the geometry.
         rejected: the lidar was not believed for this scan: the prediction carries the pose.
+        wheel_gain: (3, 3) how `rel` moves with the wheels' increment (∂rel / ∂odometry): 0
+            where the scan alone decides, the identity where the wheels carry the pose; None
+            without odometry.
     """
 
     fit: Registration
@@ -110,6 +113,7 @@ class Solution:
     cov: FloatArray
     degenerate: bool
     rejected: bool = False
+    wheel_gain: FloatArray | None = None
 
 
 class RobustEstimator:
@@ -160,7 +164,7 @@ class RobustEstimator:
         # than the chain of keyframe covariances can express, and is published on top of it.
         self._odometry_scale_var = np.zeros(2)
         self._scale_drift = np.zeros((3, 3))  # a covariance of (x, y, θ) in odom
-        self._scale_run = np.zeros(2)  # the motion still correlated with the scale's error
+        self._scale_run = np.zeros(3)  # the motion still correlated with the scale's error
 
     def reset(self, pose: Pose2 = Pose2()) -> None:  # noqa: B008 (Pose2 is frozen)
         """Forget the keyframe and the motion; continue from `pose` at the next scan."""
@@ -172,7 +176,7 @@ class RobustEstimator:
         self._rel_cov = np.zeros((3, 3))
         self._unseen_since_ns = None
         self._scale_drift = np.zeros((3, 3))
-        self._scale_run = np.zeros(2)
+        self._scale_run = np.zeros(3)
 
     def finish(self) -> None:
         """Build the index of a keyframe the last update made: work the next update would
@@ -256,6 +260,10 @@ class RobustEstimator:
             sol.fit.residual_m,
             degenerate=sol.degenerate,
             rejected=sol.rejected,
+            # (turned from the keyframe's frame into odom's, as a covariance is)
+            wheel_gain=None
+            if sol.wheel_gain is None
+            else rotate_covariance(sol.wheel_gain, kf.pose.theta_rad),
         )
 
     # --- the steps of `_update`, in order ----------------------------------------------------
@@ -536,8 +544,15 @@ class RobustEstimator:
         # The fused covariance: the scan's information (at its measured noise) and the
         # prediction's, where the prediction is a measurement (the odometry) ...
         info = fit.info_geometry / (noise * noise)
+        gain = None
         if pred.odometry:
             cov = _inverse3(info + pred.info)
+            # The fused answer moves with the wheels' by (H + P)⁻¹ P, and where the scan's is
+            # not taken (unseen), one for one.
+            gain = cov @ pred.info
+            if weak.shape[1]:
+                unseen = _unscaled_projector(weak)
+                gain = unseen + (np.eye(3) - unseen) @ gain
         else:
             cov, _ = covariance_from_eigen(
                 lam, vec, noise, cv.degenerate_ratio, cv.degenerate_sigma_m
@@ -556,7 +571,7 @@ class RobustEstimator:
                 cov = seen @ cov @ seen.T + unseen @ grown @ unseen.T
         cov = 0.5 * (cov + cov.T)
         cov.flat[::4] += _model_variance(rel, cv)  # the diagonal
-        return Solution(fit, eig, rel, cov, degenerate)
+        return Solution(fit, eig, rel, cov, degenerate, wheel_gain=gain)
 
     def _vetted(
         self,
@@ -583,7 +598,9 @@ class RobustEstimator:
             return sol
         # The odometry (or, alone, the prediction) carries the pose for this scan.
         assert pred.rel is not None
-        return dataclasses.replace(sol, rel=pred.rel, cov=pred.cov, rejected=True)
+        return dataclasses.replace(
+            sol, rel=pred.rel, cov=pred.cov, rejected=True, wheel_gain=np.eye(3)
+        )
 
     def _in_odom(self, kf: Keyframe, sol: Solution) -> tuple[Pose2, FloatArray]:
         """The pose in odom and its covariance: the keyframe's carried by the lever of the
@@ -636,6 +653,7 @@ class RobustEstimator:
         *,
         degenerate: bool = False,
         rejected: bool = False,
+        wheel_gain: FloatArray | None = None,
     ) -> PoseEstimate:
         """Take `pose` as this scan's: move the motion model on and report (`matched`: the
         indices of the corners matched with the keyframe's)."""
@@ -646,7 +664,7 @@ class RobustEstimator:
         velocity = self._motion.velocity
         self._pose = pose
         self._cov = cov
-        published = cov + self._drift_cov(step, pred, pose.theta_rad)
+        published = cov + self._drift_cov(step, pred, pose.theta_rad, wheel_gain)
         c = feats.corners
         flags = np.zeros(len(c), dtype=bool)
         if matched is not None:
@@ -695,7 +713,8 @@ class RobustEstimator:
                 self._kf_cov = cov
         if not np.all(np.isfinite(cov)):
             cov = np.diag([1e6, 1e6, 1e6])
-        published = cov + self._drift_cov(self._pose.between(predicted), pred, self._pose.theta_rad)
+        step = self._pose.between(predicted)
+        published = cov + self._drift_cov(step, pred, predicted.theta_rad, np.eye(3))
         self._pose = predicted
         self._cov = cov
         velocity = self._motion.velocity
@@ -849,25 +868,41 @@ class RobustEstimator:
             sc[2] += rate * (ratio - sc[2])
         np.clip(sc, 0.8, 1.25, out=sc)
 
-    def _drift_cov(self, step: Pose2, pred: Prediction, heading_rad: float) -> FloatArray:
+    def _drift_cov(
+        self, step: Pose2, pred: Prediction, heading_rad: float, gain: FloatArray | None
+    ) -> FloatArray:
         """The accumulated error of the wheels' learnt scale after `step` (taken at odom
-        heading `heading_rad`), as a covariance to add to the pose's: it grows only where the
-        wheels carried weight (they were fused)."""
+        heading `heading_rad`), as a covariance to add to the pose's: it grows only as far as
+        the wheels moved the pose (`gain`, ∂pose / ∂odometry in odom's axes: where the scan
+        saw the motion, the wheels' scale did not make it)."""
         if pred.odometry:
-            # The scale's error wanders like its average does (an AR(1) of coefficient ρ = 1 −
-            # the rate): over the motion m_k of each scan, Var(Σ e_k m_k) grows by σ² m (2a − m),
-            # a = Σ m_i ρ^(k−i) the motion still correlated with this scan's error. A constant
-            # error (ρ = 1) would grow with the distance, an independent one with its root.
-            moved = np.array([math.hypot(step.x_m, step.y_m), abs(step.theta_rad)])
-            run = self._scale_run
-            run *= 1.0 - ODOMETRY_SCALE_RATE
-            run += moved
-            grown = self._odometry_scale_var * moved * (2.0 * run - moved)
-            # A scale error lies along the motion (its direction in odom), not across it.
-            u = math.atan2(step.y_m, step.x_m) + heading_rad
-            c, s = math.cos(u), math.sin(u)
-            self._scale_drift[:2, :2] += grown[0] * np.array([[c * c, c * s], [c * s, s * s]])
-            self._scale_drift[2, 2] += grown[1]
+            # The scale's error e wanders like its average does (an AR(1) of coefficient ρ = 1 −
+            # the rate), and each scan's motion m (a vector in odom, and a signed turn) adds
+            # e m to the error: E_k = E_{k−1} + e_k m_k. With b_k = ρ b_{k−1} + m_k, the motion
+            # still correlated with this scan's error, Cov(E) grows by σ² (b_k b_kᵀ − ρ² b_{k−1}
+            # b_{k−1}ᵀ). Signed: the way back undoes the way out's error; a constant error
+            # (ρ = 1) grows with the net displacement, an independent one with the root of the
+            # distance.
+            rho = 1.0 - ODOMETRY_SCALE_RATE
+            h = heading_rad - step.theta_rad  # the step is in the frame of the pose it left
+            c, s = math.cos(h), math.sin(h)
+            mx, my, mt = c * step.x_m - s * step.y_m, s * step.x_m + c * step.y_m, step.theta_rad
+            if gain is not None:
+                g = gain.tolist()
+                mx, my, mt = g[0][0] * mx + g[0][1] * my, g[1][0] * mx + g[1][1] * my, g[2][2] * mt
+            bx, by, bt = self._scale_run.tolist()
+            px, py, pt = rho * bx, rho * by, rho * bt
+            bx, by, bt = px + mx, py + my, pt + mt
+            self._scale_run[:] = (bx, by, bt)
+            var_t, var_r = self._odometry_scale_var.tolist()
+            d = self._scale_drift
+            d[0, 0] = max(float(d[0, 0]) + var_t * (bx * bx - px * px), 0.0)
+            d[1, 1] = max(float(d[1, 1]) + var_t * (by * by - py * py), 0.0)
+            # (Kept positive semi-definite where a changing σ² would not.)
+            bound = math.sqrt(float(d[0, 0] * d[1, 1]))
+            cross = min(max(float(d[0, 1]) + var_t * (bx * by - px * py), -bound), bound)
+            d[0, 1] = d[1, 0] = cross
+            d[2, 2] = max(float(d[2, 2]) + var_r * (bt * bt - pt * pt), 0.0)
         return self._scale_drift
 
     def _scaled(self, increment: Pose2 | None) -> Pose2 | None:

@@ -37,6 +37,7 @@ SIM_BASE_NOISE = OdometryNoise(
     sigma_rad_per_rad=0.025,
     sigma_rad_per_m=0.005,
     sigma_m_per_rad=0.01,
+    sigma_across_m_per_m=0.005,
     floor_m=0.002,
     floor_rad=math.radians(0.1),
 )
