@@ -8,28 +8,46 @@ from estimator.scan import FloatArray
 
 
 def deskew(
-    xy: FloatArray, time_offsets_s: FloatArray, velocity: tuple[float, float, float]
+    xy: FloatArray,
+    time_offsets_s: FloatArray,
+    velocity: tuple[float, float, float],
+    acceleration: tuple[float, float, float] = (0.0, 0.0, 0.0),
 ) -> FloatArray:
     """Move each point from the sensor pose at its beam's time to the pose at the stamp.
 
-    With constant velocity (vx, vy, ω) in the laser frame, the sensor at time τ after the
-    stamp is at (v τ, ω τ) (first order in τ: a scan lasts 0.1–0.2 s), so a point q seen
-    then is R(ω τ) q + v τ in the stamp's frame. A driver stamps a scan at its first beam;
-    a log reader may centre the times on the stamp (τ < 0 for the early beams).
+    The sensor moves at `velocity` (vx, vy, ω) in the laser frame on average over the sweep,
+    changing at `acceleration` (m/s², rad/s²) about the beams' mean time τ̄: at time τ after
+    the stamp it has moved by v τ + a q(τ), turned by ω τ + α q(τ), with q(τ) = ½ τ (τ − 2τ̄)
+    (first order in the turn: a scan lasts 0.1–0.2 s). A point q seen then is R(θ(τ)) q + p(τ)
+    in the stamp's frame. Ignoring a 1.5 rad/s² spin-up would bend a 0.1 s sweep by α T² / 8,
+    0.1°, in its middle. A driver stamps a scan at its first beam; a log reader may centre the
+    times on the stamp (τ < 0 for the early beams).
 
     Args:
         xy: (n, 2) points, each in the sensor frame of its own beam.
         time_offsets_s: (n,) each beam's time since the stamp.
-        velocity: (vx m/s, vy m/s, ω rad/s) of the laser in its own frame.
+        velocity: (vx m/s, vy m/s, ω rad/s) of the laser in its own frame, the sweep's mean.
+        acceleration: (ax m/s², ay m/s², α rad/s²), about the beams' mean time.
 
     Returns:
         (n, 2) points in the frame at the stamp.
     """
     vx, vy, omega = velocity
-    if vx == 0.0 and vy == 0.0 and omega == 0.0:
-        return xy
+    ax, ay, alpha = acceleration
     tau = time_offsets_s
-    c, s = np.cos(omega * tau), np.sin(omega * tau)
+    if ax == 0.0 and ay == 0.0 and alpha == 0.0:
+        if vx == 0.0 and vy == 0.0 and omega == 0.0:
+            return xy
+        c, s = np.cos(omega * tau), np.sin(omega * tau)
+        return np.column_stack(
+            (c * xy[:, 0] - s * xy[:, 1] + vx * tau, s * xy[:, 0] + c * xy[:, 1] + vy * tau)
+        )
+    q = 0.5 * tau * (tau - 2.0 * float(tau.mean()))
+    theta = omega * tau + alpha * q
+    c, s = np.cos(theta), np.sin(theta)
     return np.column_stack(
-        (c * xy[:, 0] - s * xy[:, 1] + vx * tau, s * xy[:, 0] + c * xy[:, 1] + vy * tau)
+        (
+            c * xy[:, 0] - s * xy[:, 1] + vx * tau + ax * q,
+            s * xy[:, 0] + c * xy[:, 1] + vy * tau + ay * q,
+        )
     )

@@ -27,6 +27,8 @@ class ConstantVelocity:
     def __init__(self, params: MotionParams) -> None:
         self.max_speed_mps = params.max_speed_mps
         self.max_yaw_rate_rps = params.max_yaw_rate_rps
+        self.max_accel_mps2 = params.max_accel_mps2
+        self.max_yaw_accel_rps2 = params.max_yaw_accel_rps2
         self._damping = params.coast_damping
         self._clip = params.period_clip
         self._increment = Pose2()
@@ -106,6 +108,15 @@ class ConstantVelocity:
         k_v = min(1.0, self.max_speed_mps / speed) if speed > 0.0 else 1.0
         w = min(max(w, -self.max_yaw_rate_rps), self.max_yaw_rate_rps)
         return (vx * k_v, vy * k_v, w)
+
+    def sweep_acceleration(self) -> tuple[float, float, float]:
+        """The acceleration to deskew a sweep with (ax, ay m/s², α rad/s², laser frame): the
+        sustained one (`SustainedAcceleration`), within the robot's limits."""
+        ax, ay, aw = self._acceleration.sustained()
+        accel = math.hypot(ax, ay)
+        k = min(1.0, self.max_accel_mps2 / accel) if accel > 0.0 else 1.0
+        lim = self.max_yaw_accel_rps2
+        return (ax * k, ay * k, min(max(aw, -lim), lim))
 
     def period_s(self, stamp_ns: int) -> float | None:
         """The time the motion since the last scan took, as the prediction counts it (the

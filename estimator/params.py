@@ -185,7 +185,10 @@ class MotionParams:
         max_accel_mps2: ... and a step along a weakly seen direction (see
             `CovarianceParams.weak_ratio`) off the predicted path by more than this
             acceleration allows (plus the registration's own noise) is a wrong minimum, not
-            motion: that direction is then taken from the prediction.
+            motion: that direction is then taken from the prediction. It also bounds the
+            acceleration a sweep is deskewed with ...
+        max_yaw_accel_rps2: ... as this bounds its angular acceleration (an AMR spins up at
+            1–3 rad/s²; margin above).
         coast_damping: a scan that cannot be measured keeps the velocity times this (halved
             per lost scan: a blind estimator slows to a stop instead of extrapolating an old
             velocity without bound).
@@ -217,6 +220,7 @@ class MotionParams:
     max_speed_mps: float = 3.0
     max_yaw_rate_rps: float = 4.0
     max_accel_mps2: float = 3.0
+    max_yaw_accel_rps2: float = 6.0
     coast_damping: float = 0.5
     period_clip: tuple[float, float] = (0.5, 2.0)
     odometry_noise_rate: float = 0.1

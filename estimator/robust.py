@@ -210,7 +210,10 @@ class RobustEstimator:
         if raw.shape[0] < min_points:
             return self._coast(scan, pred)
         velocity, measured = self._sweep_velocity(scan.stamp_ns, tau, pred, odometry)
-        feats = self._features(raw, angles, tau, spacing, velocity)
+        # (The wheels' motion during the sweep is measured as a mean velocity; the lidar's
+        # own guess also changes at the sustained acceleration.)
+        accel = (0.0, 0.0, 0.0) if measured else self._motion.sweep_acceleration()
+        feats = self._features(raw, angles, tau, spacing, velocity, accel)
         if not _usable(feats, min_points):
             return self._coast(scan, pred)
         kf = self._keyframe
@@ -231,7 +234,9 @@ class RobustEstimator:
                 starts.append(self._voted(feats, kf, guess))
         fit = self._register(feats.xy, kf, starts, pred, pairs)
         # (A velocity the wheels measured stands; a guessed one the scan may correct.)
-        redeskewed = None if measured else self._redeskew(raw, tau, velocity, fit, kf, pred, pairs)
+        redeskewed = (
+            None if measured else self._redeskew(raw, tau, velocity, accel, fit, kf, pred, pairs)
+        )
         if redeskewed is not None:
             fit, velocity = redeskewed
         if _lost(fit, min_points):
@@ -249,7 +254,7 @@ class RobustEstimator:
                     self._pose.between(kf.pose.compose(_pose(alone[0]))), pred.motion
                 )
         kf_velocity = velocity if redeskewed is not None else None
-        self._renew_keyframe(scan, spacing, sol, pose, cov, feats, raw, tau, kf_velocity)
+        self._renew_keyframe(scan, spacing, sol, pose, cov, feats, raw, tau, kf_velocity, accel)
         return self._accept(
             scan,
             pred,
@@ -361,12 +366,13 @@ class RobustEstimator:
         tau: FloatArray | None,
         spacing: float,
         velocity: Velocity,
+        accel: Velocity,
     ) -> Features:
         """Lines and corners of the points as they were at the stamp: a sweep taken while
         moving bends walls, and bent walls break into short lines and false corners."""
         prm = self.params
         return extract(
-            raw if tau is None else deskew(raw, tau, velocity),
+            raw if tau is None else deskew(raw, tau, velocity, accel),
             angles,
             spacing,
             prm.segments,
@@ -464,6 +470,7 @@ class RobustEstimator:
         raw: FloatArray,
         tau: FloatArray | None,
         velocity: Velocity,
+        accel: Velocity,
         fit: Registration,
         kf: Keyframe,
         pred: Prediction,
@@ -488,7 +495,8 @@ class RobustEstimator:
         )
         if not _bend_m(velocity, implied, float(np.abs(tau).max())) > prm.range_sigma_m:
             return None
-        return self._refine(deskew(raw, tau, implied), kf, fit.pose, pred, pairs, 2), implied
+        redeskewed = deskew(raw, tau, implied, accel)
+        return self._refine(redeskewed, kf, fit.pose, pred, pairs, 2), implied
 
     def _reanchor(
         self, scan: Scan, pred: Prediction, feats: Features, kf: Keyframe
@@ -619,6 +627,7 @@ class RobustEstimator:
         raw: FloatArray,
         tau: FloatArray | None,
         redeskew_velocity: Velocity | None,
+        accel: Velocity,
     ) -> None:
         """Make this scan the keyframe after enough motion or too little overlap: the shared
         view shrinks with the distance, and errors compose once per keyframe, not per scan.
@@ -635,7 +644,7 @@ class RobustEstimator:
         ):
             return
         kf_feats = (
-            refit(feats, deskew(raw, tau, redeskew_velocity), prm.corners, prm.range_sigma_m)
+            refit(feats, deskew(raw, tau, redeskew_velocity, accel), prm.corners, prm.range_sigma_m)
             if redeskew_velocity is not None and tau is not None
             else feats
         )

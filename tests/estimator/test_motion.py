@@ -97,3 +97,46 @@ def test_the_average_halves_the_past_and_needs_two_changes_of_one_sign() -> None
     assert acc.sustained() == (0.75, -1.5, 0.0)
     acc.add((1.0, 3.0, -0.5))
     assert acc.sustained() == (0.875, 0.0, -0.3125)
+
+
+def test_the_sweep_is_deskewed_with_its_acceleration_exactly() -> None:
+    """A laser spinning up at 1.5 rad/s² (from 0.6 rad/s at the stamp) sees a square room; with
+    the sweep's mean rate and its acceleration every point lands where it lies at the stamp
+    (a pure turn is exact); with the mean rate alone the middle of the sweep is bent by
+    α T² / 8 (0.11°, 5 mm at 3 m)."""
+    import numpy as np
+
+    from estimator.deskew import deskew
+
+    alpha, w0, period = 1.5, 0.6, 0.1
+    tau = np.linspace(0.0, period, 360, endpoint=False)
+    bearing = np.linspace(-math.pi, math.pi, 360, endpoint=False)  # at the stamp's frame
+    truth = 3.0 * np.column_stack((np.cos(bearing), np.sin(bearing)))
+    turned = w0 * tau + 0.5 * alpha * tau**2  # the laser's heading at each beam
+    c, s = np.cos(-turned), np.sin(-turned)
+    seen = np.column_stack((c * truth[:, 0] - s * truth[:, 1], s * truth[:, 0] + c * truth[:, 1]))
+    mean_rate = w0 + alpha * float(tau.mean())
+    exact = deskew(seen, tau, (0.0, 0.0, mean_rate), (0.0, 0.0, alpha))
+    assert np.abs(exact - truth).max() < 1e-12
+    bent = np.hypot(*(deskew(seen, tau, (0.0, 0.0, mean_rate)) - truth).T)
+    assert bent.max() == pytest.approx(3.0 * alpha * period**2 / 8, rel=0.05)
+    # No acceleration: the same arithmetic as before it was known (bit for bit).
+    assert np.array_equal(
+        deskew(seen, tau, (0.1, 0.0, mean_rate), (0.0, 0.0, 0.0)),
+        deskew(seen, tau, (0.1, 0.0, mean_rate)),
+    )
+
+
+def test_the_sweep_acceleration_is_the_sustained_one_within_the_limits() -> None:
+    model, _ = _spun_up(1.5, 20)
+    assert model.sweep_acceleration()[2] == pytest.approx(1.5, abs=1e-4)  # (its average)
+    steady, _ = _spun_up(0.0, 6, w0_rps=1.2)
+    assert steady.sweep_acceleration() == (0.0, 0.0, 0.0)
+    params = MotionParams()
+    wild, _ = _spun_up(8.0, 4)  # below the rate limit still, above the acceleration limit
+    assert wild.sweep_acceleration()[2] == pytest.approx(params.max_yaw_accel_rps2)
+    fast = ConstantVelocity(params)
+    for k in range(6):
+        fast.update(Pose2(0.05 * k, 0.0, 0.0), k * PERIOD_NS)  # 5 m/s², up to 2.5 m/s
+    ax, ay, _ = fast.sweep_acceleration()
+    assert math.hypot(ax, ay) == pytest.approx(params.max_accel_mps2)

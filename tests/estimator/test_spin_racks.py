@@ -5,8 +5,9 @@ The spin's error was measured to come mostly from the deskew's angular velocity,
 association (see docs/spin-deskew.md): a causal constant-velocity guess lags the spin's
 1.5 rad/s² by one to two sweeps, which moved the pose at the first beam by up to 0.4° while the
 spin speeds up and slows down (0.223° mean). The deskew now carries the velocity to the sweep's
-middle by the sustained acceleration (0.178°); with every beam deskewed by its true pose the
-same run gives 0.107° mean, the rest being the uprights' 1–4 points per box at 1° beams.
+middle by the sustained acceleration (0.178°) and bends the sweep by it (0.156°); with every
+beam deskewed by its true pose the same run gives 0.107° mean, the rest being the uprights' 1–4
+points per box at 1° beams.
 """
 
 from __future__ import annotations
@@ -37,18 +38,19 @@ def _spin_rotation_deg(scenario: Scenario, run: Run) -> np.ndarray:
 
 
 def test_racks_spin_does_not_get_worse(spin: tuple[Scenario, Run]) -> None:
-    """Today's figure, 0.18° mean (max 0.55°) over seeds 0–2 (0.172–0.192°; 0.195–0.223°
-    before the deskew carried its velocity), bounded with margin: a change elsewhere in the
-    estimator must not make the spin worse unnoticed."""
+    """Today's figure, 0.156° mean (max 0.50°; seeds 0–7: 0.119–0.193°, max ≤ 0.61°; 0.172–0.192°
+    on seeds 0–2 before the deskew bent the sweep by its acceleration, 0.195–0.223° before it
+    carried its velocity), bounded with margin: a change elsewhere in the estimator must not
+    make the spin worse unnoticed."""
     rot = _spin_rotation_deg(*spin)
     print(f"racks spin rotation, 1 s windows: mean {rot.mean():.3f}°, max {rot.max():.3f}°")
-    assert rot.mean() <= 0.30
-    assert rot.max() <= 0.75
+    assert rot.mean() <= 0.25
+    assert rot.max() <= 0.70
 
 
 @pytest.mark.xfail(
     strict=True,
-    reason="issue 9 not met here: 0.18° mean (0.107° even with a perfect deskew: the "
+    reason="issue 9 not met here: 0.156° mean (0.107° even with a perfect deskew: the "
     "uprights' sampling); see docs/spin-deskew.md",
 )
 def test_racks_spin_meets_the_issue_9_target(spin: tuple[Scenario, Run]) -> None:
