@@ -12,7 +12,9 @@ driver, and a Zenoh subscriber on loopback, then prints:
     callbacks');
   * its resident memory (VmRSS from /proc/PID/status, at the end of the window; and VmHWM);
   * drops (scans replaced in the latest-only slot) and the pose error against the simulator's
-    truth: the relative motion between the first and the last pose of the window.
+    truth: the relative motion between the first and the last pose of the window;
+  * this machine's cost of idling between scans (`idle_cost`): the estimator's CPU per scan on
+    the case's scans in this process, back to back and paced at the scan rate.
 
 `--odometry on` runs each case with the simulated base publishing its wheel odometry at 50 Hz
 (from the fake's process, over Zenoh, as `lidarloc sim --odometry` does) and the daemon fusing
@@ -86,6 +88,10 @@ class Result:
     scan_hz: float = 0.0  # [daemon] scan_hz
     scans_received: int = 0  # `scan` messages at the subscriber in the window
     thread_cpu_share: dict[str, float] = field(default_factory=dict)  # by OS thread name
+    # The estimator's CPU per scan on the case's scans in this process, back to back and paced
+    # at the scan rate (idle between): what waking costs on this machine (`idle_cost`).
+    back_to_back_ms: float = math.nan
+    paced_ms: float = math.nan
 
 
 def main(argv: list[str]) -> int:
@@ -117,8 +123,41 @@ def main(argv: list[str]) -> int:
                 result = run_case(
                     case, args.seconds, args.warmup, odometry=odometry, scan_hz=scan_hz
                 )
+                result.back_to_back_ms, result.paced_ms = idle_cost(case)
                 print_result(result, as_json=args.json)
     return 0
+
+
+def idle_cost(case: str, n_scans: int = 120) -> tuple[float, float]:
+    """The estimator's median CPU time per scan (ms) on the case's simulated scans, run in this
+    process after the daemon has stopped: back to back, then paced at the case's scan rate
+    (sleeping until the next scan is due, as the daemon's worker waits for it).
+
+    On a machine whose cores idle between scans (a virtual machine's vCPU handed to another
+    guest, a deep C-state) the caches and branch predictors are cold when a scan arrives: the
+    same work then costs more CPU. The ratio says how much of `bench daemon`'s CPU is that.
+    """
+    from estimator.robust import RobustEstimator
+
+    model, rate_hz, beams = CASES[case]
+    sim = bench_simulator(model, rate_hz, beams)
+    scans = [sim.scan(i).to_scan() for i in range(n_scans)]
+    period_s = 1.0 / rate_hz
+    medians = []
+    for paced in (False, True):
+        est = RobustEstimator()
+        cpu_ms = []
+        due_s = time.monotonic()
+        for scan in scans:
+            if paced:
+                due_s += period_s
+                time.sleep(max(due_s - time.monotonic(), 0.0))
+            t0 = time.thread_time()
+            est.update(scan)
+            est.finish()
+            cpu_ms.append((time.thread_time() - t0) * 1e3)
+        medians.append(statistics.median(cpu_ms[10:]))  # past the first keyframes
+    return medians[0], medians[1]
 
 
 def instrumented_fake(model: str, rate_hz: float, beams: int) -> Any:
@@ -496,6 +535,10 @@ def print_result(r: Result, *, as_json: bool) -> None:
         if r.path_m and r.path_m > 0
         else None,
         "heading_error_deg": round(r.heading_error_deg, 2),
+        "estimator_cpu_ms": {
+            "back_to_back": round(r.back_to_back_ms, 3),
+            "paced": round(r.paced_ms, 3),
+        },
     }
     if as_json:
         print(json.dumps(figures), flush=True)
@@ -532,6 +575,11 @@ def print_result(r: Result, *, as_json: bool) -> None:
         f"(estimator p99 {r.estimator_ms_p99} ms)"
     )
     print(f"  scans {r.scans}, dropped by the latest-only slot {r.dropped}")
+    print(
+        f"  this machine's cost of idling between scans: the estimator's CPU per scan on these "
+        f"scans in one process, back to back {r.back_to_back_ms:.3f} ms, paced at the scan rate "
+        f"{r.paced_ms:.3f} ms ({r.paced_ms / r.back_to_back_ms:.1f}×)"
+    )
     print(
         f"  pose error vs truth over {figures['truth_path_m']} m of path: "
         f"{figures['final_error_m']} m ({figures['final_error_percent_of_path']} %), "

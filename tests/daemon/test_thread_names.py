@@ -49,3 +49,18 @@ def test_per_thread_cpu_is_read_by_name() -> None:
     assert "p13-spinner" in shares
     assert 0.0 <= shares["p13-spinner"] <= 1.5  # clock ticks: coarse, never negative
     assert list(shares.values()) == sorted(shares.values(), reverse=True)
+
+
+def test_the_idle_cost_times_the_same_scans_back_to_back_and_paced() -> None:
+    """`bench daemon`'s line on this machine's cost of idling: two CPU medians per scan of the
+    case's own scans (the 40 Hz case: 15 scans take under half a second paced)."""
+    import math
+    import time
+
+    from daemon.benchmarks.daemon_bench import idle_cost
+
+    started = time.monotonic()
+    back_to_back_ms, paced_ms = idle_cost("hokuyo-40hz", n_scans=15)
+    assert time.monotonic() - started >= 14 / 40  # paced: it waited for each scan's turn
+    for ms in (back_to_back_ms, paced_ms):
+        assert math.isfinite(ms) and 0.0 < ms < 1000.0
