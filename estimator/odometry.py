@@ -302,6 +302,7 @@ class OdometryTrack:
         )
 
     def covariance(self, increment: Pose2) -> FloatArray:
-        """The noise model's covariance of a laser increment (rotation-invariant model: the
-        mount changes nothing but the frame of an isotropic translation σ)."""
+        """The noise model's covariance of a laser increment. The model is built along the
+        increment's own chord, so a laser mounted turned on the base gets it turned; one mounted
+        off the axle sees a turn as a short arc of its own (`sigma_m_per_rad`)."""
         return self.noise.covariance(increment)
