@@ -34,20 +34,13 @@ def deskew(
     """
     vx, vy, omega = velocity
     ax, ay, alpha = acceleration
+    accelerating = ax != 0.0 or ay != 0.0 or alpha != 0.0
+    if not accelerating and vx == 0.0 and vy == 0.0 and omega == 0.0:
+        return xy
     tau = time_offsets_s
-    if ax == 0.0 and ay == 0.0 and alpha == 0.0:
-        if vx == 0.0 and vy == 0.0 and omega == 0.0:
-            return xy
-        c, s = np.cos(omega * tau), np.sin(omega * tau)
-        return np.column_stack(
-            (c * xy[:, 0] - s * xy[:, 1] + vx * tau, s * xy[:, 0] + c * xy[:, 1] + vy * tau)
-        )
-    q = 0.5 * tau * (tau - 2.0 * float(tau.mean()))
-    theta = omega * tau + alpha * q
+    theta, px, py = omega * tau, vx * tau, vy * tau
+    if accelerating:
+        q = 0.5 * tau * (tau - 2.0 * float(tau.mean()))
+        theta, px, py = theta + alpha * q, px + ax * q, py + ay * q
     c, s = np.cos(theta), np.sin(theta)
-    return np.column_stack(
-        (
-            c * xy[:, 0] - s * xy[:, 1] + vx * tau + ax * q,
-            s * xy[:, 0] + c * xy[:, 1] + vy * tau + ay * q,
-        )
-    )
+    return np.column_stack((c * xy[:, 0] - s * xy[:, 1] + px, s * xy[:, 0] + c * xy[:, 1] + py))

@@ -67,10 +67,10 @@ def lookup_indices(stamps_s: FloatArray, query_s: FloatArray) -> IntArray:
     return np.where(found, order[best], -1)
 
 
-def relation_errors(
+def signed_relation_errors(
     stamps_s: FloatArray, poses: FloatArray, relations: FloatArray
-) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """Per-relation errors of a trajectory.
+) -> tuple[FloatArray, FloatArray]:
+    """Per-relation signed errors of a trajectory, in each relation's first frame.
 
     Args:
         stamps_s: (n,) the stamp of each estimated pose.
@@ -78,7 +78,8 @@ def relation_errors(
         relations: (m, 5) rows (t1, t2, x, y, yaw) of reference relations.
 
     Returns:
-        (trans_m, rot_deg, dt_s) for the relations whose two stamps both have a pose.
+        ((k, 3) errors (x m, y m, θ rad wrapped), (k,) |t2 − t1| s) for the k relations whose
+        two stamps both have a pose.
     """
     i1 = lookup_indices(stamps_s, relations[:, 0])
     i2 = lookup_indices(stamps_s, relations[:, 1])
@@ -89,8 +90,20 @@ def relation_errors(
     ex = c * dx + s * dy - rel[:, 2]
     ey = -s * dx + c * dy - rel[:, 3]
     dth = b[:, 2] - a[:, 2] - rel[:, 4]
-    rot_deg = np.abs(np.degrees(np.arctan2(np.sin(dth), np.cos(dth))))
-    return np.hypot(ex, ey), rot_deg, np.abs(rel[:, 1] - rel[:, 0])
+    eth = np.arctan2(np.sin(dth), np.cos(dth))
+    return np.column_stack((ex, ey, eth)), np.abs(rel[:, 1] - rel[:, 0])
+
+
+def relation_errors(
+    stamps_s: FloatArray, poses: FloatArray, relations: FloatArray
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Per-relation errors of a trajectory (`signed_relation_errors`, as magnitudes).
+
+    Returns:
+        (trans_m, rot_deg, dt_s) for the relations whose two stamps both have a pose.
+    """
+    err, dt = signed_relation_errors(stamps_s, poses, relations)
+    return np.hypot(err[:, 0], err[:, 1]), np.abs(np.degrees(err[:, 2])), dt
 
 
 def score(

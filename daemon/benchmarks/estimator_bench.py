@@ -34,7 +34,7 @@ class DataError(Exception):
     """The data folder the operator named has no CARMEN logs."""
 
 
-def _data_dir(given: str | None) -> Path | None:
+def carmen_data_dir(given: str | None) -> Path | None:
     """The carmen/ folder: of `given` (--data), else of $LIDARLOC_DATA, else of ../shared/data;
     None when only the default was tried and it is absent (the logs are then skipped).
 
@@ -134,7 +134,7 @@ def main(argv: list[str]) -> int:
             )
             return 2
     try:
-        carmen = _data_dir(args.data)
+        carmen = carmen_data_dir(args.data)
     except DataError as exc:
         print(f"lidarloc bench estimator: {exc}", file=sys.stderr)
         return 2

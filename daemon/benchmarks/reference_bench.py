@@ -37,7 +37,7 @@ AXES = ("x", "y", "θ")
 
 
 def main(argv: list[str]) -> int:
-    from daemon.benchmarks.estimator_bench import DataError, _data_dir
+    from daemon.benchmarks.estimator_bench import DataError, carmen_data_dir
 
     parser = argparse.ArgumentParser(prog="lidarloc bench reference", description=__doc__)
     parser.add_argument(
@@ -46,7 +46,7 @@ def main(argv: list[str]) -> int:
     parser.add_argument("--logs", default=",".join(LOGS), help="comma-separated CARMEN logs")
     args = parser.parse_args(argv)
     try:
-        carmen = _data_dir(args.data)
+        carmen = carmen_data_dir(args.data)
     except DataError as exc:
         print(f"lidarloc bench reference: {exc}")
         return 1
@@ -88,37 +88,29 @@ def _trajectories(log: Path) -> dict[str, Any]:
     return out
 
 
-def _errors(stamps: Any, poses: Any, relations: Any) -> Any:
-    """(n, 3) signed errors (x, y in m, θ in degrees) of each relation, in its first frame."""
-    import numpy as np
-
-    from estimator.metrics import lookup_indices
-
-    i1, i2 = lookup_indices(stamps, relations[:, 0]), lookup_indices(stamps, relations[:, 1])
-    a, b, r = poses[i1], poses[i2], relations
-    c, s = np.cos(a[:, 2]), np.sin(a[:, 2])
-    dx, dy = b[:, 0] - a[:, 0], b[:, 1] - a[:, 1]
-    dth = np.angle(np.exp(1j * (b[:, 2] - a[:, 2] - r[:, 4])))
-    return np.column_stack((c * dx + s * dy - r[:, 2], -s * dx + c * dy - r[:, 3], np.degrees(dth)))
-
-
 def _decompose(log: Path, relations_path: Path) -> dict[str, Any]:
     import numpy as np
 
     from drivers.carmen import read_relations
-    from estimator.metrics import LOCAL_MAX_DT_S, lookup_indices
+    from estimator.metrics import LOCAL_MAX_DT_S, signed_relation_errors
 
     runs = _trajectories(log)
-    stamps = runs["stamps"]
     rel = read_relations(relations_path)
-    rel = rel[np.abs(rel[:, 1] - rel[:, 0]) <= LOCAL_MAX_DT_S]
-    rel = rel[(lookup_indices(stamps, rel[:, 0]) >= 0) & (lookup_indices(stamps, rel[:, 1]) >= 0)]
-    err = {k: _errors(stamps, runs[k], rel) for k in ("lidar", "fused", "wheels")}
+    err = {}
+    for k in ("lidar", "fused", "wheels"):
+        e, dt_s = signed_relation_errors(runs["stamps"], runs[k], rel)
+        e = e[dt_s <= LOCAL_MAX_DT_S]
+        e[:, 2] = np.degrees(e[:, 2])
+        err[k] = e
     means = {
         k: (float(np.hypot(e[:, 0], e[:, 1]).mean()), float(np.abs(e[:, 2]).mean()))
         for k, e in err.items()
     }
-    return {"n": rel.shape[0], "axes": decompose(err["lidar"], err["wheels"]), "means": means}
+    return {
+        "n": err["lidar"].shape[0],
+        "axes": decompose(err["lidar"], err["wheels"]),
+        "means": means,
+    }
 
 
 def decompose(lidar_err: Any, wheels_err: Any, *, seed: int = 0) -> list[dict[str, Any]]:
