@@ -9,6 +9,7 @@ time on the wire), so bursty reads and a busy host cannot move the stamps.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -63,10 +64,12 @@ class SampleCounter:
         self.count = 0  # samples so far (device time: count × sample period)
         self.lost = 0
         self._last_deg: float | None = None
+        self._pending: WayOut | None = None  # a loss near the last read's end, not yet counted
 
     def reset(self) -> None:
         self.count = 0
         self._last_deg = None
+        self._pending = None
 
     def number(self, angle_deg: FloatArray) -> FloatArray:
         """The stream numbers of these consecutive samples."""
@@ -79,14 +82,35 @@ class SampleCounter:
         advance = np.ones(n)
         if self._last_deg is None:
             advance[0] = 0.0
+        pending, self._pending = self._pending, None
         if typical > 0.0:
-            for j, lost in lost_samples(angle_deg, prev[0], step, typical, self.gap_steps).items():
-                advance[j] += lost
-                self.lost += int(lost)
+            lost_at, self._pending = lost_samples(
+                angle_deg, prev[0], step, typical, self.gap_steps, pending
+            )
+        else:  # too short a read to judge: what was pending is counted
+            lost_at = {0: pending.lost} if pending is not None else {}
+        for j, lost in lost_at.items():
+            advance[j] += lost
+            self.lost += int(lost)
         numbers = self.count + np.cumsum(advance) - (0.0 if self._last_deg is None else 1.0)
         self.count = int(numbers[-1]) + 1
         self._last_deg = float(angle_deg[-1])
         return np.asarray(numbers, np.float64)
+
+
+@dataclass(frozen=True, slots=True)
+class WayOut:
+    """A step off the track near the end of a read, whose way back may come in the next.
+
+    Attributes:
+        from_deg: the angle before it (the track it left).
+        since: the samples from it to the read's end, itself included.
+        lost: the samples it would count as lost if no way back comes.
+    """
+
+    from_deg: float
+    since: int
+    lost: float
 
 
 def lost_samples(
@@ -95,13 +119,17 @@ def lost_samples(
     step_deg: FloatArray,
     typical_deg: float,
     gap_steps: float,
-) -> dict[int, float]:
-    """The samples lost before each sample of one read, where any were (index → count).
+    pending: WayOut | None = None,
+) -> tuple[dict[int, float], WayOut | None]:
+    """The samples lost before each sample of one read, where any were (index → count), and a
+    loss near its end left for the next read to settle.
 
     Args:
         angle_deg: the read's consecutive sample angles; `before_deg` the one before them.
         step_deg: each sample's step from the one before, mod 360°.
         typical_deg: the usual step; a step over `gap_steps` times it is abnormal.
+        pending: the last read's unsettled loss: settled here (by a way back, or counted at
+            this read's first sample).
     """
     n = angle_deg.shape[0]
     normal = step_deg <= gap_steps * typical_deg
@@ -117,25 +145,56 @@ def lost_samples(
     # revolution early). A gap that lands where the track from before a recent way out would
     # be by now, or a few samples on (the bytes the decoder skipped to find its frames
     # again), is such a way back: the run's steps do not count, only the samples the way
-    # back lands ahead.
+    # back lands ahead. The oldest way out is tried first: a garbled sample can look like a
+    # track of its own (0°, 10°, 11°, 0°: 10° → 11° is a normal step), and measured from it a
+    # way back lands anywhere; from the track before the run, the count takes in every loss
+    # since (a real gap before the run as well). The way out may be in the last read
+    # (`pending`), its way back as early as this read's first sample.
     tol_deg = gap_steps * typical_deg
+    outs = [(k, float(angle_deg[k - 1] if k > 0 else before_deg)) for k in abnormal]
+    outs = [(k, f) for k, f in outs if k == 0 or normal[k - 1]]
+    if pending is not None:
+        outs.insert(0, (-pending.since, pending.from_deg))
+    backs = [j for j in abnormal if 0 < j < n - 1 and normal[j + 1]]
+    if pending is not None:
+        backs.insert(0, 0)  # back already: the last read's end was the way back
     lost_at: dict[int, float] = {}
-    for j in [j for j in abnormal if 0 < j < n - 1 and normal[j + 1]]:  # back on a track?
-        # ways out: abnormal steps from a sample reached by a normal one (or the last read's)
-        outs = [k for k in abnormal if j - RUN_MAX_SAMPLES <= k < j and (k == 0 or normal[k - 1])]
-        for k in reversed(outs):
-            from_deg = angle_deg[k - 1] if k > 0 else before_deg
+    settled = pending is None
+    resolved: list[tuple[int, int]] = []  # (way out, way back) pairs found
+    for j in backs:
+        for k, from_deg in outs:
+            if not j - RUN_MAX_SAMPLES <= k < j:
+                continue
+            if any(a <= k - 1 < b for a, b in resolved):
+                continue  # it leaves from inside a run: not from a track
             ahead_deg = (angle_deg[j] - from_deg - (j - k + 1) * typical_deg + tol_deg) % 360.0
             ahead_deg -= tol_deg
             if ahead_deg <= RUN_MAX_SAMPLES * typical_deg:
                 gaps -= {g for g in gaps if k <= g <= j}
                 lost_at = {g: v for g, v in lost_at.items() if g < k}
                 lost_at[j] = max(0.0, round(ahead_deg / typical_deg))
+                settled = settled or k < 0
+                resolved.append((k, j))
                 break
     for j in gaps:
         if step_deg[j] < 180.0:
             lost_at[j] = max(round(step_deg[j] / typical_deg), 1.0) - 1.0
-    return lost_at
+    if not settled:
+        assert pending is not None
+        lost_at[0] = lost_at.get(0, 0.0) + pending.lost
+    # A way out near the end with no way back after it yet waits for the next read, with the
+    # losses counted from it on: counted now, the samples after a run's way out would be
+    # numbered ahead for good, and a way back in the next read must find the track it left.
+    late = [
+        k
+        for k, _ in outs
+        if k > 0 and k >= n - RUN_MAX_SAMPLES and not any(a <= k <= b for a, b in resolved)
+    ]
+    if not late:
+        return lost_at, None
+    first = late[0]
+    lost = sum(lost_at.pop(g) for g in [g for g in lost_at if g >= first])
+    return lost_at, WayOut(float(angle_deg[first - 1]), n - first, lost)
 
 
 class RplidarDriver(BaseDriver):

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from drivers.rplidar_driver import RUN_MAX_SAMPLES, SampleCounter
@@ -63,7 +63,33 @@ def test_a_garbled_run_counts_only_what_its_way_back_skips(
     assert numbers[-1] == len(before) + len(garbled) + lost_n + len(after) - 1
 
 
+@pytest.mark.parametrize("split", range(1, 7))
+@pytest.mark.parametrize(
+    "garbled",
+    [
+        [349.2, 350.3, 351.6, 353.1],  # out by more than half a turn (not a loss), back by less
+        [329.8, 330.5, 332.8, 332.7, 334.3, 334.8],  # out by less, a wobble inside
+    ],
+)
+def test_a_garbled_run_split_between_two_reads_counts_nothing(
+    garbled: list[float], split: int
+) -> None:
+    """The run's way out in one read and its way back in the next: the way out, counted in
+    its own read, numbered every later sample ahead for good (by 177 and 90 samples here)."""
+    before, after = track(200.0, 40), track(240.0 + len(garbled), 60)
+    stream = before + garbled + after
+    cut = len(before) + min(split, len(garbled))
+    numbers, lost = numbered([stream[:cut], stream[cut:]])
+    assert lost == 0
+    np.testing.assert_array_equal(numbers, np.arange(len(stream)))
+
+
 @settings(max_examples=300, deadline=None)
+@example(runs=[(40, [0.0, 0.0, 10.0, 11.0, 0.0])], split=1)  # a garbled sample as a "track"
+@example(runs=[(166, [349.2, 350.3, 351.6, 353.1])], split=169)  # a run across two reads
+@example(  # a run's garbage, 32 samples back, taken for the track another run left
+    runs=[(194, [87.4, 88.2, 88.8]), (228, [143.6, 144.7, 145.2, 146.3])], split=230
+)
 @given(
     runs=st.lists(
         st.tuples(
